@@ -1,0 +1,62 @@
+"""The `biro` command: one entry point, sub-commands loaded lazily so `biro dem` needs no CasADi."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from biro_core.errors import BiroInputError
+
+# name -> (module, one-line help). Each module defines add_arguments(parser) and run(args) -> int.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("biro_core.commands.simulate", "simulate a ride of the virtual car (contract §4)"),
+    "diagnose": ("biro_core.commands.diagnose", "compare model and measurement, rank missing effects (§3)"),
+    "fit": ("biro_core.commands.fit", "calibrate a profile's parameters on rides"),
+    "import": ("biro_core.commands.import_ride", "convert real logs (TUM BMW i3, LeafSpy, any CSV) to telemetry CSV"),
+    "table2": ("biro_core.commands.table2", "ingest paper Table 2, check it, fit motor losses and R_i"),
+    "breakdown": ("biro_core.commands.breakdown", "energy by effect and the crew-mass study (paper Figs. 17-18)"),
+    "dem": ("biro_elevation.cli", "terrain height from elevation tiles (§5)"),
+    "elevation": ("biro_elevation.cli", "fuse barometer, DEM and GNSS into altitude and slope (§5)"),
+    "launch": ("biro_bringup.cli", "start the ROS 2 node graph, live or replaying a log or bag (§6)"),
+    "export": ("biro_bringup.cli", "write a recorded bag as telemetry CSV (§6)"),
+}
+
+
+def _module(name: str):
+    return importlib.import_module(COMMANDS[name][0])
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="biro", description="Energy estimation for the Estrima Biro.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_mod, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if only is None or only == name:
+            mod = _module(name)
+            adder = getattr(mod, f"add_{name}_arguments", None) or mod.add_arguments
+            adder(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = argv[0] if argv and argv[0] in COMMANDS else None
+    try:
+        parser = build_parser(only=command)
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        mod = _module(args.command)
+        runner = getattr(mod, f"run_{args.command}", None) or mod.run
+        return int(runner(args) or 0)
+    except BiroInputError as exc:
+        print(f"biro {command or ''}: {exc}".replace("  ", " "), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
