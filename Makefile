@@ -1,26 +1,45 @@
 # Quick start: `make demo` (the node graph on the bundled sample ride), `make test`.
+# `make setup` is idempotent: stamp files in the venv skip work already done; an existing venv is
+# only added to, never recreated (several people may be using it).
 VENV ?= .venv
 PY := $(VENV)/bin/python
-PIP := $(VENV)/bin/pip
 PYTHON ?= python3
-STAMP := $(VENV)/.setup-done
+PIP_STAMP := $(VENV)/.biro-pip.stamp
+IFACE_STAMP := $(VENV)/.biro-interfaces.stamp
+IFACE_SRCS := $(wildcard src/biro_interfaces/msg/*.msg) src/biro_interfaces/CMakeLists.txt src/biro_interfaces/package.xml
+DEMO_LOG ?= bags/sample_ride.log
+DEMO_RATE ?= 10
+DEMO_OUT ?= out/demo
 
-.PHONY: setup demo test lint bench clean
+export VENV PYTHON
 
-setup: $(STAMP)
+.PHONY: setup demo test lint bench clean distclean
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
-	$(PIP) install -q -e '.[ros,test]'
-	touch $(STAMP)
+setup: $(IFACE_STAMP)
+
+$(PIP_STAMP): pyproject.toml scripts/setup.sh
+	scripts/setup.sh
+	touch $@
+
+$(IFACE_STAMP): $(PIP_STAMP) $(IFACE_SRCS) scripts/build_interfaces.sh
+	scripts/build_interfaces.sh
+	touch $@
 
 test: setup
 	$(VENV)/bin/ruff check src tests bench
-	$(VENV)/bin/python -m pytest -q
+	$(PY) -m pytest -q
 
 lint: setup
 	$(VENV)/bin/ruff check src tests bench
 
+demo: setup
+	$(PY) -m biro_bringup.demo --log $(DEMO_LOG) --rate $(DEMO_RATE) --out $(DEMO_OUT)
+
+bench: setup
+	$(PY) bench/bench_graph.py
+
 clean:
-	rm -rf $(VENV) build
+	rm -rf build out
+
+distclean: clean
+	rm -rf $(VENV)
