@@ -28,13 +28,22 @@ def run_dem(args: argparse.Namespace) -> int:
 
 def add_elevation_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("ride", metavar="RIDE", help="telemetry CSV (contract §1)")
-    parser.add_argument("--dem", metavar="DIR", help="folder of elevation tiles (optional: the fusion "
-                        "uses whatever the ride and the folder offer)")
-    parser.add_argument("--csv", required=True, metavar="OUT.csv",
-                        help="RIDE with altitude_m, slope, slope_std added")
-    parser.add_argument("--plot", metavar="OUT.png", help="altitude of every source and of the fusion (Fig. 9)")
-    parser.add_argument("--online", action="store_true",
-                        help="forward filter only (as the node), instead of the forward-backward smoother")
+    parser.add_argument(
+        "--dem",
+        metavar="DIR",
+        help="folder of elevation tiles (optional: the fusion uses whatever the ride and the folder offer)",
+    )
+    parser.add_argument(
+        "--csv", required=True, metavar="OUT.csv", help="RIDE with altitude_m, slope, slope_std added"
+    )
+    parser.add_argument(
+        "--plot", metavar="OUT.png", help="altitude of every source and of the fusion (Fig. 9)"
+    )
+    parser.add_argument(
+        "--online",
+        action="store_true",
+        help="forward filter only (as the node), instead of the forward-backward smoother",
+    )
 
 
 def run_elevation(args: argparse.Namespace) -> int:
@@ -57,8 +66,10 @@ def run_elevation(args: argparse.Namespace) -> int:
     for w in res.warnings:
         print(f"biro elevation: warning: {w}", file=sys.stderr)
     if not res.sources:
-        raise BiroInputError(f"{ride}: no elevation source usable (pressure_pa, lat_deg/lon_deg with --dem, "
-                             "gnss_alt_m, elevation_m)")
+        raise BiroInputError(
+            f"{ride}: no elevation source usable (pressure_pa, lat_deg/lon_deg with --dem, "
+            "gnss_alt_m, elevation_m)"
+        )
     out = dict(cols)
     out["altitude_m"] = np.asarray(res.altitude_m, float)
     out["slope"] = np.asarray(res.slope, float)
@@ -68,6 +79,8 @@ def run_elevation(args: argparse.Namespace) -> int:
         from biro_elevation.plot import plot_profiles
 
         plot_profiles(cols, res, dem, Path(args.plot), title=ride.name)
-    print(f"{ride.name}: {len(res.distance_m)} samples, {res.distance_m[-1]:.0f} m, sources "
-          f"{'+'.join(res.sources)}; wrote {args.csv}" + (f" and {args.plot}" if args.plot else ""))
+    print(
+        f"{ride.name}: {len(res.distance_m)} samples, {res.distance_m[-1]:.0f} m, sources "
+        f"{'+'.join(res.sources)}; wrote {args.csv}" + (f" and {args.plot}" if args.plot else "")
+    )
     return 0

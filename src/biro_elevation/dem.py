@@ -28,7 +28,12 @@ PLAUSIBLE_M = (-500.0, 9000.0)
 
 # Reason codes returned per point by DemSource.lookup_detailed.
 OK, NO_TILE, VOID, BAD_TILE = 0, 1, 2, 3
-REASONS = {OK: "ok", NO_TILE: "no tile covers the point", VOID: "void in the tile", BAD_TILE: "tile unreadable"}
+REASONS = {
+    OK: "ok",
+    NO_TILE: "no tile covers the point",
+    VOID: "void in the tile",
+    BAD_TILE: "tile unreadable",
+}
 
 _HGT_NAME = re.compile(r"([NS])(\d{2})([EW])(\d{3})", re.IGNORECASE)
 
@@ -287,7 +292,11 @@ class DemSource:
             low = p.name.lower()
             if not p.is_file():
                 continue
-            if low.endswith(".hgt") or low.endswith(".hgt.zip") or (low.endswith(".zip") and _hgt_origin(low)):
+            if (
+                low.endswith(".hgt")
+                or low.endswith(".hgt.zip")
+                or (low.endswith(".zip") and _hgt_origin(low))
+            ):
                 origin = _hgt_origin(p.name)
                 if origin is None:
                     self.issues.append(f"{p}: .hgt name without tile corner, ignored")
@@ -397,7 +406,12 @@ class DemSource:
                 co = tile.lon_left + clon * tile.dlon
                 # Inner corners come from this tile, outer ones from whichever tile holds them.
                 eps = 1e-9
-                inside = (cl >= e.south - eps) & (cl <= e.north + eps) & (co >= e.west - eps) & (co <= e.east + eps)
+                inside = (
+                    (cl >= e.south - eps)
+                    & (cl <= e.north + eps)
+                    & (co >= e.west - eps)
+                    & (co <= e.east + eps)
+                )
                 vals = np.full(4, np.nan)
                 if inside.any():
                     vals[inside] = tile.bilinear(cl[inside], co[inside])
@@ -430,7 +444,9 @@ class DemSource:
             raise DemTileError(bad[-1] if bad else f"tile for ({lat}, {lon}) unreadable")
         if r[0] == VOID:
             raise BiroInputError(f"({lat}, {lon}): void in the DEM tile, no valid posts near enough to fill")
-        raise BiroInputError(f"({lat}, {lon}) lies outside every tile in {self.folder} ({len(self.entries)} tiles)")
+        raise BiroInputError(
+            f"({lat}, {lon}) lies outside every tile in {self.folder} ({len(self.entries)} tiles)"
+        )
 
     def __repr__(self) -> str:
         return f"DemSource({str(self.folder)!r}, {len(self.entries)} tiles)"
@@ -440,4 +456,3 @@ def tile_name(lat: float, lon: float) -> str:
     """SRTM tile name holding a point, e.g. N49E011 — for messages that say which tile is missing."""
     la, lo = math.floor(lat), math.floor(lon)
     return f"{'N' if la >= 0 else 'S'}{abs(la):02d}{'E' if lo >= 0 else 'W'}{abs(lo):03d}"
-

@@ -34,8 +34,15 @@ def plane(lat: np.ndarray, lon: np.ndarray, lat0: float, lon0: float) -> np.ndar
     return 300.0 + 400.0 * (lat - lat0) - 250.0 * (lon - lon0)
 
 
-def write_hgt(folder: Path, lat0: int, lon0: int, n: int = 1201, zipped: bool = False,
-              voids: list[tuple[slice, slice]] | None = None, grid: np.ndarray | None = None) -> Path:
+def write_hgt(
+    folder: Path,
+    lat0: int,
+    lon0: int,
+    n: int = 1201,
+    zipped: bool = False,
+    voids: list[tuple[slice, slice]] | None = None,
+    grid: np.ndarray | None = None,
+) -> Path:
     """An SRTM tile of the plane (rounded to int16 as SRTM is), optional void blocks."""
     if grid is None:
         i = np.arange(n)

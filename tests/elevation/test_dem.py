@@ -75,7 +75,9 @@ def test_one_arcsecond_zipped(tmp_path):
 
 def test_voids_filled_small_reported_large(tmp_path):
     n = 1201
-    write_hgt(tmp_path, 49, 11, voids=[(slice(100, 103), slice(200, 203)), (slice(600, 700), slice(600, 700))])
+    write_hgt(
+        tmp_path, 49, 11, voids=[(slice(100, 103), slice(200, 203)), (slice(600, 700), slice(600, 700))]
+    )
     d = D.DemSource(tmp_path, fill_radius=4)
     s = 1 / (n - 1)
     lat_small, lon_small = 50 - 101.5 * s, 11 + 201.5 * s
@@ -110,11 +112,15 @@ def _write_tif(path, lat_top_edge, lon_left_edge, rows, cols, step, area=True):
     lon = lon_left_edge + (np.arange(cols) + half) * step
     data = plane(lat[:, None], lon[None, :], 49.0, 11.0).astype(np.float32)
     keys = [1, 1, 0, 3, 1024, 0, 1, 2, 1025, 0, 1, 1 if area else 2, 2048, 0, 1, 4326]
-    tifffile.imwrite(path, data, extratags=[
-        (33550, "d", 3, (step, step, 0.0), False),
-        (33922, "d", 6, (0.0, 0.0, 0.0, lon_left_edge, lat_top_edge, 0.0), False),
-        (34735, "H", len(keys), keys, False),
-    ])
+    tifffile.imwrite(
+        path,
+        data,
+        extratags=[
+            (33550, "d", 3, (step, step, 0.0), False),
+            (33922, "d", 6, (0.0, 0.0, 0.0, lon_left_edge, lat_top_edge, 0.0), False),
+            (34735, "H", len(keys), keys, False),
+        ],
+    )
 
 
 def test_geotiff_and_border_between_area_tiles(tmp_path):
