@@ -1,0 +1,93 @@
+"""Battery with internal resistance (paper eqs. 6-7): OCV(SOC), terminal current for a power demand.
+
+Signs: terminal power P and current I are positive when the battery discharges (drives the car),
+negative when it is charged by recuperation. P = V_oc·I − I²·R_i (eq. 6); the ideal power
+P_id = V_oc·I drains the state of charge (eq. 7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from biro_core.profile import Profile
+
+
+@dataclass
+class BatteryResult:
+    """Per-sample battery quantities for a terminal power demand."""
+
+    current_a: Any  # positive discharging
+    voltage_v: Any  # terminal voltage
+    ocv_v: Any  # open-circuit voltage
+    ideal_power_w: Any  # V_oc·I, what leaves the cells' chemistry
+    loss_w: Any  # I²·R_i
+    over_demand: Any  # the pack cannot deliver (or absorb) this power within its limits
+
+
+class Battery:
+    """A pack of cells in series with one series resistance; the limits come from the profile."""
+
+    def __init__(self, profile: Profile, r_i_ohm: float = 0.0) -> None:
+        b = profile.battery
+        self.cells = int(b["cells_in_series"])
+        self.energy_j = profile.energy_j
+        self.r_i_ohm = float(r_i_ohm)
+        self.v_min = b["min_voltage_v"]
+        self.v_max = b["max_voltage_v"]
+        self.i_max_discharge = b["max_discharge_current_a"]
+        self.i_max_charge = b["max_charge_current_a"]
+        self._soc = profile.ocv_soc
+        self._cell_v = profile.ocv_cell_v
+
+    def ocv(self, soc: Any) -> Any:
+        """Open-circuit pack voltage for SOC (fraction), linear between the profile's points."""
+        return self.cells * np.interp(soc, self._soc, self._cell_v)
+
+    def ocv_casadi(self, soc: Any) -> Any:
+        """The same piecewise-linear OCV as a CasADi expression (for the MPC)."""
+        import casadi as ca
+
+        f = ca.interpolant("ocv", "linear", [list(self._soc)], list(self.cells * self._cell_v))
+        return f(soc)
+
+    def solve(self, power_w: Any, soc: Any) -> BatteryResult:
+        """Current that delivers terminal power `power_w` at `soc`, solving eq. 6 for I (numpy).
+
+        I = (V_oc − sqrt(V_oc² − 4·R·P)) / (2R), the root on the stable branch. Where V_oc² < 4RP the
+        pack cannot deliver P at any current: the current is held at the maximum-power point V_oc/2R
+        and the sample is flagged, never silently clipped.
+        """
+        p = np.asarray(power_w, dtype=float)
+        v_oc = self.ocv(soc)
+        r = self.r_i_ohm
+        if r > 0:
+            disc = v_oc * v_oc - 4.0 * r * p
+            impossible = disc < 0
+            current = (v_oc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
+        else:
+            impossible = np.zeros_like(p, dtype=bool)
+            current = p / v_oc
+        voltage = v_oc - current * r
+        over = (
+            impossible
+            | (current > self.i_max_discharge)
+            | (current < -self.i_max_charge)
+            | (voltage < self.v_min)
+        )
+        return BatteryResult(
+            current_a=current,
+            voltage_v=voltage,
+            ocv_v=v_oc,
+            ideal_power_w=v_oc * current,
+            loss_w=current * current * r,
+            over_demand=over,
+        )
+
+    def soc_trajectory(self, t_s: np.ndarray, ideal_power_w: np.ndarray, soc0: float) -> np.ndarray:
+        """SOC over time by eq. 7, trapezoidal integration of P_id (fraction 0..1)."""
+        from biro_core.numerics import cumulative_trapezoid
+
+        return soc0 - cumulative_trapezoid(ideal_power_w, t_s) / self.energy_j

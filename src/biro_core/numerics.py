@@ -1,0 +1,71 @@
+"""Small numerical helpers shared by every module: integration weights, derivatives of measured signals."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def cumulative_trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """∫y dt from t[0] to each t[i] (same length as y, starting at 0)."""
+    y = np.asarray(y, dtype=float)
+    t = np.asarray(t, dtype=float)
+    out = np.zeros_like(y)
+    if y.size > 1:
+        out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))
+    return out
+
+
+def integrate(y: np.ndarray, t: np.ndarray) -> float:
+    """∫y dt over the whole record, trapezoidal; NaN samples count as 0 (callers report them)."""
+    y = np.nan_to_num(np.asarray(y, dtype=float))
+    t = np.asarray(t, dtype=float)
+    if y.size < 2:
+        return 0.0
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+
+def sample_weights(t: np.ndarray) -> np.ndarray:
+    """Trapezoid weights w so that Σ w·y = ∫y dt; used to weigh irregularly sampled residuals."""
+    t = np.asarray(t, dtype=float)
+    w = np.zeros_like(t)
+    if t.size > 1:
+        dt = np.diff(t)
+        w[:-1] += 0.5 * dt
+        w[1:] += 0.5 * dt
+    return w
+
+
+def smooth_derivative(t: np.ndarray, y: np.ndarray, window_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed signal and its time derivative (local quadratic fit over ±window/2, any sampling).
+
+    A plain difference of a quantized, noisy CAN speed turns 0.01 km/h steps into large
+    acceleration spikes; a local least-squares fit keeps the physics and drops the noise.
+    Returns (y_smooth, dy/dt).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = t.size
+    if n < 3 or window_s <= 0:
+        return y.copy(), np.gradient(y, t) if n > 1 else np.zeros_like(y)
+    dt_med = float(np.median(np.diff(t))) if n > 1 else 1.0
+    half = max(1, int(round(0.5 * window_s / max(dt_med, 1e-6))))
+    if half < 2 and np.allclose(np.diff(t), dt_med, rtol=1e-3):
+        return y.copy(), np.gradient(y, t)
+    # Savitzky-Golay-like local quadratic on irregular samples via cumulative moments
+    from scipy.signal import savgol_filter
+
+    regular = np.allclose(np.diff(t), dt_med, rtol=1e-3, atol=1e-6)
+    if regular:
+        win = 2 * half + 1
+        if win > n:
+            win = n if n % 2 == 1 else n - 1
+        if win < 3:
+            return y.copy(), np.gradient(y, t)
+        ys = savgol_filter(y, win, 2, mode="interp")
+        dy = savgol_filter(y, win, 2, deriv=1, delta=dt_med, mode="interp")
+        return ys, dy
+    # irregular sampling: resample to the median step, filter, interpolate back
+    tr = np.arange(t[0], t[-1] + 0.5 * dt_med, dt_med)
+    yr = np.interp(tr, t, y)
+    ys_r, dy_r = smooth_derivative(tr, yr, window_s)
+    return np.interp(t, tr, ys_r), np.interp(t, tr, dy_r)
