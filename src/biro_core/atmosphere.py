@@ -26,6 +26,8 @@ def pressure_at_altitude(altitude_m: Any, temp_k: Any, p_ref_pa: float = P0_SEA_
     return p_ref_pa * np.exp(-G0 * (np.asarray(altitude_m) - alt_ref_m) / (R_DRY_AIR * np.asarray(temp_k)))
 
 
-def altitude_from_pressure(pressure_pa: Any, temp_k: Any, p_ref_pa: float = P0_SEA_LEVEL, alt_ref_m: float = 0.0) -> Any:
+def altitude_from_pressure(
+    pressure_pa: Any, temp_k: Any, p_ref_pa: float = P0_SEA_LEVEL, alt_ref_m: float = 0.0
+) -> Any:
     """Inverse of `pressure_at_altitude`: altitude in m from pressure, temperature-compensated."""
     return alt_ref_m - R_DRY_AIR * np.asarray(temp_k) / G0 * np.log(np.asarray(pressure_pa) / p_ref_pa)

@@ -132,8 +132,8 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> Profile:
     ocv = battery_raw.get("ocv_cell_v")
     if not isinstance(ocv, dict) or len(ocv) < 2:
         raise BiroInputError(f"{source}: battery: 'ocv_cell_v' must map SOC % to cell volts (≥ 2 points)")
-    pts = sorted((_number(f"{source}: ocv_cell_v", str(k), k, 0, 100), _number(f"{source}: ocv_cell_v", str(k), v, 0.5, 10))
-                 for k, v in ocv.items())
+    where = f"{source}: ocv_cell_v"
+    pts = sorted((_number(where, str(k), k, 0, 100), _number(where, str(k), v, 0.5, 10)) for k, v in ocv.items())
     soc = np.array([p[0] for p in pts]) / 100.0
     cell_v = np.array([p[1] for p in pts])
     if soc[0] > 0 or soc[-1] < 1:
