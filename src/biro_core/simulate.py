@@ -215,3 +215,32 @@ def telemetry_columns(sim: SimResult, pressure_sea_level_pa: float = 101325.0) -
         "accel_pedal": sim.accel_pedal,
         "brake_pedal": sim.brake_pedal,
     }
+
+
+def coast_down(model: Model, v0: float, duration_s: float, dt: float = 0.01, crew_mass_kg: float | None = None,
+               slope: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Speed over time with no traction and no brake (paper eq. 8-10), RK4 on the model's resistances.
+
+    The coast-down test of paper 3.2: J·m·dv/dt = −(F_aero + F_grade + F_roll)."""
+    crew = model.profile.vehicle["crew_mass_kg"] if crew_mass_kg is None else crew_mass_kg
+    j = model.values["inertia"]["rotating_mass_factor"] if model.has("inertia") else 1.0
+    rho = model.profile.vehicle["air_density_kg_m3"]
+    st = RideState(speed=0.0, accel=0.0, slope=slope, air_density=rho)
+
+    def dvdt(v: float) -> float:
+        st.speed = v
+        pt = model.point(st, crew, SCALAR)
+        return -pt.wheel_force / (j * pt.mass_kg) if v > model.standstill else 0.0
+
+    n = int(round(duration_s / dt)) + 1
+    t = np.arange(n) * dt
+    v = np.zeros(n)
+    v[0] = v0
+    for k in range(n - 1):
+        x = v[k]
+        k1 = dvdt(x)
+        k2 = dvdt(max(0.0, x + 0.5 * dt * k1))
+        k3 = dvdt(max(0.0, x + 0.5 * dt * k2))
+        k4 = dvdt(max(0.0, x + dt * k3))
+        v[k + 1] = max(0.0, x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
+    return t, v

@@ -1,0 +1,179 @@
+"""The physics core against independent truth: analytic sums, closed forms, conservation laws."""
+
+import math
+
+import numpy as np
+import pytest
+
+from biro_core.battery import Battery
+from biro_core.effects import CATALOG, RideState
+from biro_core.model import Model, RideInputs, lossless_model
+from biro_core.numerics import integrate
+from biro_core.ops import CASADI, NUMPY
+from biro_core.profile import load_profile
+from biro_core.simulate import coast_down
+
+G = 9.81
+BIRO = load_profile("biro")
+MASS = 369.0 + 80.0
+
+
+def ride(t, v, a, slope=None, **kw):
+    return RideInputs(t_s=t, speed=v, accel=a, slope=np.zeros_like(t) if slope is None else slope, **kw)
+
+
+@pytest.mark.parametrize("speed", [3.0, 8.33, 12.5])
+def test_constant_speed_cruise_equals_analytic_resistances(speed):
+    t = np.arange(0.0, 60.0, 0.1)
+    v = np.full(t.size, speed)
+    slope = 0.03
+    ev = Model().evaluate(ride(t, v, np.zeros_like(v), np.full(t.size, slope)))
+    alpha = math.atan(slope)
+    f = MASS * G * 0.032 * math.cos(alpha) + 0.5 * 1.2 * 0.46 * 1.3 * speed**2 + MASS * G * math.sin(alpha)
+    torque = f * 0.2526
+    expected = f * speed + 10.0 * speed / 0.2526 + 0.0311 * torque**2
+    assert ev.battery_power == pytest.approx(np.full(t.size, expected), rel=1e-12)
+    assert ev.point.wheel_force == pytest.approx(np.full(t.size, f), rel=1e-12)
+
+
+def test_coast_down_matches_closed_form_of_eq_10():
+    """J·m·dv/dt = −(a·v² + b): v(t) = √(b/a)·tan(atan(v0·√(a/b)) − √(ab)·t/(J·m))."""
+    model = Model(effects=["inertia", "rolling", "aero"])
+    v0 = 12.0
+    t, v = coast_down(model, v0, duration_s=40.0, dt=0.01)
+    a = 0.5 * 1.2 * 0.46 * 1.3
+    b = MASS * G * 0.032
+    jm = 1.07 * MASS
+    phase = math.atan(v0 * math.sqrt(a / b)) - math.sqrt(a * b) * t / jm
+    exact = np.where(phase > 0, math.sqrt(b / a) * np.tan(np.maximum(phase, 0.0)), 0.0)
+    moving = exact > 0.2
+    assert np.max(np.abs(v[moving] - exact[moving])) < 1e-6
+    vs = model.standstill  # below it the brakes hold the car
+    t_stop_exact = (math.atan(v0 * math.sqrt(a / b)) - math.atan(vs * math.sqrt(a / b))) * jm / math.sqrt(a * b)
+    t_stop = t[np.argmax(v <= vs)]
+    assert t_stop == pytest.approx(t_stop_exact, abs=0.02)
+
+
+def test_lossless_model_conserves_energy():
+    """Net wheel work = Δ kinetic (with J) + Δ potential + dissipated (rolling + aero)."""
+    t = np.linspace(0.0, 120.0, 120_001)
+    v = 6.0 + 4.0 * np.sin(2 * np.pi * t / 60.0) ** 2
+    a = 4.0 * 2 * np.sin(2 * np.pi * t / 60.0) * np.cos(2 * np.pi * t / 60.0) * 2 * np.pi / 60.0
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    height = 5.0 * np.sin(x / 80.0)  # rolling hills; slope = dh/dx along the road
+    slope = np.tan(np.arcsin(np.clip(5.0 / 80.0 * np.cos(x / 80.0), -1, 1)))
+    model = lossless_model(max_recuperation=False)
+    ev = model.evaluate(ride(t, v, a, slope))
+    net_wheel_work = integrate(ev.point.wheel_force * v, t)
+    d_kinetic = 0.5 * 1.07 * MASS * (v[-1] ** 2 - v[0] ** 2)
+    d_potential = MASS * G * (height[-1] - height[0])
+    e = ev.energy_by_effect()
+    dissipated = e["rolling"] + e["aero"]
+    assert net_wheel_work == pytest.approx(d_kinetic + d_potential + dissipated, rel=1e-6)
+    # and with no recuperation the braking part is dissipated by the friction brakes
+    assert e["friction_brake"] < 0
+    assert integrate(ev.battery_power, t) == pytest.approx(integrate(np.maximum(ev.point.wheel_force, 0) * v, t))
+
+
+def test_soc_drop_equals_ideal_energy_over_capacity():
+    t = np.arange(0.0, 600.0, 0.1)
+    v = np.full(t.size, 10.0)
+    ev = Model().evaluate(ride(t, v, np.zeros_like(v), soc0=0.7))
+    e_ideal = integrate(ev.ideal_power, t)
+    assert 0.7 - ev.soc[-1] == pytest.approx(e_ideal / BIRO.energy_j, rel=1e-9)
+    assert BIRO.energy_j == pytest.approx(44.4 * 111 * 3600)
+    # ideal power exceeds terminal power by exactly I²R
+    assert ev.ideal_power - ev.battery_power == pytest.approx(ev.current**2 * 0.019, rel=1e-9)
+
+
+@pytest.mark.parametrize("power", [-4000.0, -500.0, 0.0, 800.0, 5000.0])
+@pytest.mark.parametrize("soc", [0.1, 0.5, 0.84])
+def test_battery_current_solves_eq_6_both_signs(power, soc):
+    bat = Battery(BIRO, r_i_ohm=0.019)
+    res = bat.solve(np.array([power]), soc)
+    i, v_oc = res.current_a[0], res.ocv_v
+    assert v_oc * i - i * i * 0.019 == pytest.approx(power, abs=1e-9)
+    assert math.copysign(1, i) == math.copysign(1, power) or power == 0
+    assert res.voltage_v[0] == pytest.approx(v_oc - i * 0.019)
+    assert res.over_demand[0] == (i < -60.0 or i > 150.0)  # the pack limits of the profile
+
+
+def test_battery_over_demand_is_flagged_not_hidden():
+    bat = Battery(BIRO, r_i_ohm=0.019)
+    v_oc = bat.ocv(0.5)
+    p_max = v_oc**2 / (4 * 0.019)
+    res = bat.solve(np.array([0.5 * p_max, 1.5 * p_max, 5000.0, -5000.0]), 0.5)
+    assert list(res.over_demand) == [True, True, False, True]  # > 150 A, impossible, ok, > 60 A charge
+    assert res.current_a[1] == pytest.approx(v_oc / (2 * 0.019))
+
+
+def test_ocv_follows_the_contract_table():
+    bat = Battery(BIRO)
+    assert bat.ocv(0.0) == pytest.approx(36.0)
+    assert bat.ocv(1.0) == pytest.approx(50.4)
+    assert bat.ocv(0.55) == pytest.approx(12 * (3.79 + 3.85) / 2)
+
+
+def test_regen_only_below_85_percent_soc():
+    t = np.arange(0.0, 10.0, 0.1)
+    v = np.full(t.size, 10.0)
+    a = np.full(t.size, -2.0)  # wheel force 1.07·449·(-2) + 177 N ≈ -784 N: regen takes 400 N, friction the rest
+    high = Model().evaluate(ride(t, v, a, soc0=0.9))
+    low = Model().evaluate(ride(t, v, a, soc0=0.6))
+    assert np.all(high.point.drive_power == 0)  # no recuperation at SOC ≥ 85 %
+    assert np.all(low.point.motor_force == pytest.approx(-400.0))
+    assert np.all(low.point.drive_power < 0)
+    # recuperated electrical power is the mechanical power less the losses
+    p_mech = -400.0 * 10.0
+    loss = 10.0 * 10.0 / 0.2526 + 0.0311 * (400 * 0.2526) ** 2
+    assert low.point.drive_power[0] == pytest.approx(p_mech + loss)
+
+
+def test_standstill_draws_only_aux():
+    t = np.arange(0.0, 10.0, 0.1)
+    v = np.zeros(t.size)
+    ev = Model().with_effect("aux_load", {"power_w": 150.0}).evaluate(ride(t, v, np.full(t.size, 0.5)))
+    assert ev.battery_power == pytest.approx(np.full(t.size, 150.0))
+
+
+def _random_states(n, seed=3):
+    rng = np.random.default_rng(seed)
+    return dict(
+        speed=rng.uniform(0.0, 14.0, n), accel=rng.uniform(-3, 2, n), slope=rng.uniform(-0.12, 0.12, n),
+        heading=rng.uniform(0, 2 * np.pi, n), ambient_temp_k=rng.uniform(250, 310, n),
+        air_density=rng.uniform(1.1, 1.35, n), soc=rng.uniform(0.5, 0.95, n),
+    )
+
+
+@pytest.mark.parametrize("effect", sorted(set(CATALOG) - {"inertia"}))
+def test_numpy_and_casadi_agree_for_every_effect(effect):
+    import casadi as ca
+
+    base = ["inertia"] if effect in ("battery_resistance",) else ["inertia", "rolling", "aero"]
+    if effect in ("road_load",):
+        base = ["inertia"]
+    names = base + [effect] + (["regen"] if effect in ("motor_losses", "drive_efficiency") else [])
+    model = Model(effects=list(dict.fromkeys(names)))
+    states = _random_states(200)
+    pt_np = model.point(RideState(**states), 80.0, NUMPY)
+    sym = {k: ca.SX.sym(k) for k in states}
+    pt_ca = model.point(RideState(**sym), 80.0, CASADI)
+    outputs = ["wheel_force", "motor_force", "friction_force", "drive_power", "terminal_power"]
+    f = ca.Function("f", list(sym.values()), [ca.SX(getattr(pt_ca, o)) for o in outputs]
+                    + [ca.SX(v) for v in pt_ca.forces.values()])
+    fmap = f.map(200)
+    res = fmap(*[states[k][None, :] for k in sym])
+    expected = [np.broadcast_to(getattr(pt_np, o), (200,)) for o in outputs] + list(pt_np.forces.values())
+    for got, want in zip(res, expected):
+        assert np.max(np.abs(np.asarray(got).ravel() - want)) < 1e-9
+    # the battery model is symbolic too
+    bat = model.battery()
+    assert float(bat.ocv_casadi(0.37)) == pytest.approx(float(bat.ocv(0.37)), abs=1e-12)
+
+
+def test_every_effect_has_documented_bounded_parameters():
+    for name, cls in CATALOG.items():
+        assert cls.summary, name
+        for p in cls.params:
+            assert p.lower <= p.default <= p.upper, (name, p.name)
+            assert p.unit and p.doc
