@@ -1,0 +1,46 @@
+# The Biro node graph started by `biro launch`. Each node is its own process:
+#   python -m MODULE --ros-args --params-file PARAMS [--params-file --params] -r __node:=NAME -r FROM:=TO
+# Relative paths are relative to this file. A node whose module is not installed is skipped with
+# a warning (the graph is built by several people in parallel).
+ros:
+  # DDS discovery stays on this machine by default: a carsharing car is online. Widen on purpose
+  # only (e.g. SUBNET to watch the car from a laptop on the same network), see docs/ros.md.
+  discovery_range: LOCALHOST
+  # static_peers: ["192.168.1.20"]   # with discovery_range LOCALHOST: talk to these hosts only
+  domain_id: null                     # null: $ROS_DOMAIN_ID or 0
+
+restart:                              # for required nodes that die
+  max_restarts: 3                     # within window_s; one more death stops the graph (exit 1)
+  window_s: 60
+  backoff_s: 1.0                      # doubled after each restart, capped at backoff_max_s
+  backoff_max_s: 10.0
+
+shutdown:
+  drain_s: 1.0                        # after the replay source ends: let the others flush
+  sigint_timeout_s: 5.0               # SIGINT, then SIGTERM after this, then SIGKILL
+  sigterm_timeout_s: 3.0
+
+nodes:
+  - name: can_bridge
+    module: biro_can_bridge.node
+    params: can_bridge.yaml
+    required: true
+    role: can_source                  # started with source=log at --rate when --replay LOG
+  - name: elevation
+    module: biro_elevation.node
+    params: elevation.yaml
+    required: true
+  - name: dynamics
+    module: biro_dynamics.node
+    params: dynamics.yaml
+    required: true
+  - name: recorder
+    module: biro_bringup.recorder
+    params: recorder.yaml
+    required: true
+    role: recorder                    # started only with --record DIR
+  - name: bag_player
+    module: biro_bringup.player
+    params: player.yaml
+    required: false
+    role: bag_source                  # started instead of can_source when --replay BAG

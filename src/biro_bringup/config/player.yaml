@@ -1,0 +1,7 @@
+# Bag player (biro_bringup.player): publishes a recorded bag through the graph with /clock.
+bag_player:
+  ros__parameters:
+    bag_path: ""
+    rate: 1.0
+    publish_clock: true
+    start_delay_s: 1.0           # wait for subscribers to be discovered before the first message

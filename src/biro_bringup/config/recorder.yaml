@@ -1,0 +1,8 @@
+# Recorder (biro_bringup.recorder): one rosbag2 MCAP bag per ride under output_dir.
+recorder:
+  ros__parameters:
+    output_dir: "rides"          # the launcher sets it from --record DIR
+    park_speed_mps: 0.1          # below this speed the car counts as parked ...
+    park_time_s: 120.0           # ... for this long: close the bag, the next motion opens a new one
+    flush_interval_s: 1.0        # MCAP chunk/flush period: at most this much is lost on kill -9
+    discover_topics: true        # also record other /biro/* topics that appear

@@ -1,0 +1,542 @@
+"""`biro launch`: start the node graph, one process per node, supervise, shut down cleanly.
+
+There is no `launch`/`launch_ros` on PyPI, so this is a small launcher of our own: the graph is a
+YAML file (config/graph.yaml: nodes with module, parameter file, remaps, required flag, role), the
+plan (which processes with which arguments) is a pure function of it and the command line, and
+the supervisor is plain `subprocess`. Children run in their own session (so a terminal's Ctrl-C
+reaches only the launcher, which stops them in order) and get SIGTERM if the launcher itself dies
+(PR_SET_PDEATHSIG), so no node is orphaned.
+
+Shutdown: SIGINT to every child, SIGTERM to those still alive after `sigint_timeout_s`, SIGKILL
+after `sigterm_timeout_s`. With --replay, the source (CAN bridge in log mode, or the bag player)
+exits 0 at the end; the others get `drain_s` to flush, then are stopped the same way, so the
+recorder closes its bag.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from biro_core.errors import BiroInputError
+
+CONFIG_DIR = Path(__file__).resolve().parent / "config"
+DEFAULT_GRAPH = CONFIG_DIR / "graph.yaml"
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
+ROLES = ("", "can_source", "bag_source", "recorder")
+LAUNCH_SECTION = "biro_launch"  # section of a --params file that overrides the graph YAML
+
+
+@dataclass
+class NodeSpec:
+    """One node process of the graph."""
+
+    name: str
+    module: str
+    params: list[Path] = field(default_factory=list)
+    remaps: dict[str, str] = field(default_factory=dict)
+    overrides: dict[str, Any] = field(default_factory=dict)  # -p name:=value, after the files
+    required: bool = True
+    role: str = ""
+
+    def command(self, python: str = sys.executable) -> list[str]:
+        cmd = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
+        for p in self.params:
+            cmd += ["--params-file", str(p)]
+        for src, dst in self.remaps.items():
+            cmd += ["-r", f"{src}:={dst}"]
+        for key, value in self.overrides.items():
+            cmd += ["-p", f"{key}:={_ros_value(value)}"]
+        return cmd
+
+
+@dataclass
+class GraphConfig:
+    """The launch YAML after validation."""
+
+    nodes: list[NodeSpec]
+    discovery_range: str = "LOCALHOST"
+    static_peers: list[str] = field(default_factory=list)
+    domain_id: int | None = None
+    max_restarts: int = 3
+    window_s: float = 60.0
+    backoff_s: float = 1.0
+    backoff_max_s: float = 10.0
+    drain_s: float = 1.0
+    sigint_timeout_s: float = 5.0
+    sigterm_timeout_s: float = 3.0
+    source: Path | None = None
+
+
+def _ros_value(value: Any) -> str:
+    """A value as the ROS command line parses it (YAML syntax)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return value if value and not any(c in value for c in ":[]{},'\"# ") else yaml.safe_dump(value).strip()
+    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+def _num(section: dict, key: str, default: float, where: str, lo: float = 0.0) -> float:
+    value = section.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or value < lo:
+        raise BiroInputError(f"{where}: '{key}' must be a number >= {lo}, got {value!r}")
+    return float(value)
+
+
+def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -> GraphConfig:
+    """Read and check a launch YAML; `override` (the biro_launch section of --params) wins."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as exc:
+        raise BiroInputError(f"{path}: cannot read launch file ({exc.strerror})") from exc
+    except yaml.YAMLError as exc:
+        raise BiroInputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    if not isinstance(data, dict):
+        raise BiroInputError(f"{path}: launch file must be a mapping with 'nodes'")
+    for key, value in (override or {}).items():
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    unknown = set(data) - {"ros", "restart", "shutdown", "nodes"}
+    if unknown:
+        raise BiroInputError(f"{path}: unknown section(s) {sorted(unknown)}")
+    ros = data.get("ros") or {}
+    restart = data.get("restart") or {}
+    shutdown = data.get("shutdown") or {}
+    rng = str(ros.get("discovery_range", "LOCALHOST")).upper()
+    if rng not in DISCOVERY_RANGES:
+        raise BiroInputError(f"{path}: ros.discovery_range must be one of {DISCOVERY_RANGES}, got {rng!r}")
+    domain = ros.get("domain_id")
+    if domain is not None and (isinstance(domain, bool) or not isinstance(domain, int) or not 0 <= domain <= 232):
+        raise BiroInputError(f"{path}: ros.domain_id must be an integer 0..232 or null, got {domain!r}")
+    peers = ros.get("static_peers") or []
+    if not isinstance(peers, list):
+        raise BiroInputError(f"{path}: ros.static_peers must be a list of hosts")
+    nodes_raw = data.get("nodes")
+    if not isinstance(nodes_raw, list) or not nodes_raw:
+        raise BiroInputError(f"{path}: 'nodes' must be a non-empty list")
+    nodes: list[NodeSpec] = []
+    names: set[str] = set()
+    for i, raw in enumerate(nodes_raw):
+        where = f"{path}: nodes[{i}]"
+        if not isinstance(raw, dict):
+            raise BiroInputError(f"{where}: must be a mapping with name and module")
+        bad = set(raw) - {"name", "module", "params", "remaps", "required", "role", "parameters"}
+        if bad:
+            raise BiroInputError(f"{where}: unknown key(s) {sorted(bad)}")
+        name, module = raw.get("name"), raw.get("module")
+        if not isinstance(name, str) or not name.isidentifier():
+            raise BiroInputError(f"{where}: 'name' must be a valid ROS node name, got {name!r}")
+        if name in names:
+            raise BiroInputError(f"{where}: node name {name!r} used twice")
+        names.add(name)
+        if not isinstance(module, str) or not all(p.isidentifier() for p in module.split(".")):
+            raise BiroInputError(f"{where}: 'module' must be a Python module path, got {module!r}")
+        params = raw.get("params") or []
+        params = [params] if isinstance(params, str) else params
+        files = []
+        for p in params:
+            f = Path(p) if Path(p).is_absolute() else (path.parent / p)
+            if not f.is_file():
+                raise BiroInputError(f"{where}: parameter file {f} does not exist")
+            files.append(f.resolve())
+        remaps = raw.get("remaps") or {}
+        if not isinstance(remaps, dict):
+            raise BiroInputError(f"{where}: 'remaps' must be a mapping FROM: TO")
+        role = raw.get("role", "") or ""
+        if role not in ROLES:
+            raise BiroInputError(f"{where}: 'role' must be one of {ROLES[1:]}, got {role!r}")
+        overrides = raw.get("parameters") or {}
+        if not isinstance(overrides, dict):
+            raise BiroInputError(f"{where}: 'parameters' must be a mapping")
+        nodes.append(NodeSpec(name=name, module=module, params=files, remaps={str(k): str(v) for k, v in
+                              remaps.items()}, overrides=dict(overrides), required=bool(raw.get("required", True)),
+                              role=role))
+    return GraphConfig(
+        nodes=nodes, discovery_range=rng, static_peers=[str(p) for p in peers], domain_id=domain,
+        max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
+        window_s=_num(restart, "window_s", 60.0, f"{path}: restart"),
+        backoff_s=_num(restart, "backoff_s", 1.0, f"{path}: restart"),
+        backoff_max_s=_num(restart, "backoff_max_s", 10.0, f"{path}: restart"),
+        drain_s=_num(shutdown, "drain_s", 1.0, f"{path}: shutdown"),
+        sigint_timeout_s=_num(shutdown, "sigint_timeout_s", 5.0, f"{path}: shutdown"),
+        sigterm_timeout_s=_num(shutdown, "sigterm_timeout_s", 3.0, f"{path}: shutdown"),
+        source=path,
+    )
+
+
+def split_params_file(path: str | Path, workdir: Path) -> tuple[Path | None, dict]:
+    """A --params FILE: ROS parameters for the nodes (`node: {ros__parameters: ...}` or `/**:`)
+    plus an optional `biro_launch:` section overriding the graph YAML. Returns the ROS part as a
+    file (None when empty) and the launch section."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as exc:
+        raise BiroInputError(f"{path}: cannot read parameter file ({exc.strerror})") from exc
+    except yaml.YAMLError as exc:
+        raise BiroInputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    if not isinstance(data, dict):
+        raise BiroInputError(f"{path}: a parameter file must be a mapping of node names")
+    launch = data.pop(LAUNCH_SECTION, None) or {}
+    if not isinstance(launch, dict):
+        raise BiroInputError(f"{path}: '{LAUNCH_SECTION}' must be a mapping (ros, restart, shutdown, nodes)")
+    for key, value in data.items():
+        if not isinstance(value, dict) or "ros__parameters" not in value:
+            raise BiroInputError(f"{path}: entry {key!r} must be 'NODE: {{ros__parameters: {{...}}}}'")
+    if not data:
+        return None, launch
+    out = workdir / "params-override.yaml"
+    out.write_text(yaml.safe_dump(data))
+    return out, launch
+
+
+def is_bag(path: Path) -> bool:
+    """A rosbag2 bag: a folder with metadata.yaml or .mcap files, or a single .mcap file."""
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file() or any(path.glob("*.mcap"))
+    return path.suffix == ".mcap"
+
+
+def module_available(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def plan(
+    config: GraphConfig,
+    *,
+    replay: str | Path | None = None,
+    rate: float = 1.0,
+    record: str | Path | None = None,
+    params_override: Path | None = None,
+    available: Callable[[str], bool] = module_available,
+    warn: Callable[[str], None] = print,
+) -> list[NodeSpec]:
+    """The processes to start for this command line (pure apart from `available`)."""
+    if not rate > 0 or rate != rate:
+        raise BiroInputError(f"--rate must be > 0, got {rate}")
+    mode = "live"
+    replay_path = None
+    if replay is not None:
+        replay_path = Path(replay).resolve()
+        if not replay_path.exists():
+            raise BiroInputError(f"--replay {replay}: no such file or bag")
+        mode = "bag" if is_bag(replay_path) else "log"
+    out: list[NodeSpec] = []
+    for spec in config.nodes:
+        s = NodeSpec(name=spec.name, module=spec.module, params=list(spec.params), remaps=dict(spec.remaps),
+                     overrides=dict(spec.overrides), required=spec.required, role=spec.role)
+        if params_override is not None:
+            s.params.append(params_override)
+        if s.role == "recorder":
+            if record is None:
+                continue
+            Path(record).mkdir(parents=True, exist_ok=True)
+            s.overrides["output_dir"] = str(Path(record).resolve())
+        elif s.role == "can_source":
+            if mode == "bag":
+                continue
+            if mode == "log":
+                s.overrides.update(source="log", log_path=str(replay_path), rate=float(rate))
+        elif s.role == "bag_source":
+            if mode != "bag":
+                continue
+            s.overrides.update(bag_path=str(replay_path), rate=float(rate))
+            s.required = True
+        if mode == "bag":
+            s.overrides["use_sim_time"] = s.role != "bag_source"
+        if not available(s.module):
+            if s.role in ("can_source", "bag_source") and mode != "live":
+                raise BiroInputError(f"node {s.name}: module {s.module} is not installed; cannot replay {replay}")
+            warn(f"[biro launch] skipping node {s.name}: module {s.module} is not installed")
+            continue
+        out.append(s)
+    if not out:
+        raise BiroInputError("no node of the graph can be started (none of their modules is installed)")
+    return out
+
+
+def child_environment(config: GraphConfig, log_dir: Path, base: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment of every node: DDS range from the graph YAML (LOCALHOST unless widened there),
+    domain id, log folder, unbuffered output."""
+    env = dict(os.environ if base is None else base)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = config.discovery_range
+    if config.static_peers:
+        env["ROS_STATIC_PEERS"] = ";".join(config.static_peers)
+    else:
+        env.pop("ROS_STATIC_PEERS", None)
+    if config.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(config.domain_id)
+    env.setdefault("ROS_DOMAIN_ID", "0")
+    env["ROS_LOG_DIR"] = str(log_dir)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _set_pdeathsig() -> None:
+    """In the child: get SIGTERM when the launcher dies, whatever killed it (Linux)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+@dataclass
+class Child:
+    spec: NodeSpec
+    proc: subprocess.Popen | None = None
+    restarts: list[float] = field(default_factory=list)  # monotonic times of restarts
+    next_start: float | None = None  # pending restart time
+    state: str = "starting"  # running | restarting | exited | failed | done
+    last_code: int | None = None
+
+
+class Supervisor:
+    """Starts the planned nodes, restarts required ones that die, stops all on request."""
+
+    def __init__(self, config: GraphConfig, specs: Sequence[NodeSpec], env: dict[str, str],
+                 out: Callable[[str], None] | None = None, diagnostics: Any = None) -> None:
+        self.config = config
+        self.children = [Child(s) for s in specs]
+        self.env = env
+        self.out = out or (lambda text: print(text, flush=True))
+        self.diag = diagnostics
+        self.stop_requested = False
+        self.exit_code = 0
+        self._last_diag = 0.0
+
+    # -- events ---------------------------------------------------------------------------
+    def report(self, text: str, level: int = 0, child: Child | None = None) -> None:
+        self.out(f"[biro launch] {text}")
+        if self.diag is not None:
+            self.diag.event(text, level, self.children)
+
+    def _spawn(self, c: Child) -> None:
+        c.proc = subprocess.Popen(c.spec.command(), env=self.env, start_new_session=True,
+                                  preexec_fn=_set_pdeathsig, stdin=subprocess.DEVNULL)
+        c.state = "running"
+        c.next_start = None
+
+    def start(self) -> None:
+        for c in self.children:
+            self._spawn(c)
+            self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module}")
+
+    # -- supervision ----------------------------------------------------------------------
+    def step(self, now: float | None = None) -> bool:
+        """Check children once; False when the graph is finished (replay ended or gave up)."""
+        now = time.monotonic() if now is None else now
+        for c in self.children:
+            if c.state == "restarting" and c.next_start is not None and now >= c.next_start:
+                self._spawn(c)
+                self.report(f"restarted {c.spec.name} (pid {c.proc.pid}), restart {len(c.restarts)}/"
+                            f"{self.config.max_restarts}", 1, c)
+            if c.state != "running" or c.proc is None:
+                continue
+            code = c.proc.poll()
+            if code is None:
+                continue
+            c.last_code = code
+            if c.spec.role in ("can_source", "bag_source") and code == 0 and self._replaying(c):
+                c.state = "done"
+                self.report(f"{c.spec.name} finished the replay; stopping the graph in {self.config.drain_s:g} s")
+                return False
+            why = _describe_exit(code)
+            if not c.spec.required:
+                c.state = "exited"
+                self.report(f"{c.spec.name} {why}; not required, not restarted", 1, c)
+                continue
+            c.restarts = [t for t in c.restarts if now - t < self.config.window_s]
+            if len(c.restarts) >= self.config.max_restarts:
+                c.state = "failed"
+                self.exit_code = 1
+                self.report(f"{c.spec.name} {why}; restarted {len(c.restarts)} times within "
+                            f"{self.config.window_s:g} s, giving up: stopping the graph", 2, c)
+                return False
+            delay = min(self.config.backoff_s * 2 ** len(c.restarts), self.config.backoff_max_s)
+            c.restarts.append(now)
+            c.state = "restarting"
+            c.next_start = now + delay
+            self.report(f"{c.spec.name} {why}; restarting in {delay:g} s "
+                        f"(restart {len(c.restarts)}/{self.config.max_restarts})", 2, c)
+        if self.diag is not None and now - self._last_diag >= 1.0:
+            self._last_diag = now
+            self.diag.periodic(self.children)
+        return True
+
+    def _replaying(self, c: Child) -> bool:
+        o = c.spec.overrides
+        return o.get("source") == "log" or bool(o.get("bag_path"))
+
+    def run(self, poll_s: float = 0.05) -> int:
+        """Supervise until stop is requested, the replay ends, or a required node gives up."""
+        self.start()
+        finished_by_source = False
+        while not self.stop_requested:
+            if not self.step():
+                finished_by_source = self.exit_code == 0
+                break
+            time.sleep(poll_s)
+        if finished_by_source:
+            deadline = time.monotonic() + self.config.drain_s
+            while time.monotonic() < deadline and not self.stop_requested:
+                time.sleep(poll_s)
+        self.shutdown()
+        return self.exit_code
+
+    def shutdown(self) -> None:
+        """SIGINT to all, then SIGTERM, then SIGKILL, each after its timeout; reap everything."""
+        alive = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
+        for c in self.children:
+            if c.state == "restarting":
+                c.state = "exited"
+        if not alive:
+            return
+        self.report(f"stopping {len(alive)} node(s): " + ", ".join(c.spec.name for c in alive))
+        for sig, timeout in ((signal.SIGINT, self.config.sigint_timeout_s),
+                             (signal.SIGTERM, self.config.sigterm_timeout_s), (signal.SIGKILL, 5.0)):
+            alive = [c for c in alive if c.proc.poll() is None]
+            if not alive:
+                break
+            if sig != signal.SIGINT:
+                self.report(f"{', '.join(c.spec.name for c in alive)} still running: sending {sig.name}", 1)
+            for c in alive:
+                try:
+                    os.killpg(c.proc.pid, sig)  # the node and anything it started
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and any(c.proc.poll() is None for c in alive):
+                time.sleep(0.02)
+        for c in self.children:
+            if c.proc is not None:
+                try:
+                    c.last_code = c.proc.wait(timeout=1.0)
+                except subprocess.TimeoutExpired:
+                    self.report(f"{c.spec.name} (pid {c.proc.pid}) did not exit even after SIGKILL", 2)
+                if c.state == "running":
+                    c.state = "exited"
+        self.report("all nodes stopped")
+
+
+def _describe_exit(code: int) -> str:
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with code {code}"
+
+
+class LaunchDiagnostics:
+    """Publishes the launcher's view of every node on /diagnostics (optional: needs rclpy)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.signals import SignalHandlerOptions
+
+        self._ctx = Context()
+        rclpy.init(args=[], context=self._ctx, signal_handler_options=SignalHandlerOptions.NO)
+        self._node = rclpy.create_node("biro_launch", context=self._ctx)
+        self._pub = self._node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+    def _publish(self, children: Sequence[Child], event: str = "", level: int = 0) -> None:
+        from biro_bringup.diagnostics import array, status
+
+        levels = {"running": 0, "done": 0, "restarting": 1, "exited": 1, "failed": 2, "starting": 0}
+        sts = []
+        for c in children:
+            lvl = levels.get(c.state, 1)
+            if c.state == "exited" and not c.spec.required:
+                lvl = 1
+            sts.append(status(f"biro_launch: {c.spec.name}", lvl, c.state, {
+                "module": c.spec.module, "pid": c.proc.pid if c.proc else "", "required": c.spec.required,
+                "restarts": len(c.restarts), "last_exit_code": "" if c.last_code is None else c.last_code}))
+        if event:
+            sts.append(status("biro_launch", level, event))
+        self._pub.publish(array(self._node.get_clock().now().to_msg(), *sts))
+
+    def event(self, text: str, level: int, children: Sequence[Child]) -> None:
+        self._publish(children, text, level)
+
+    def periodic(self, children: Sequence[Child]) -> None:
+        self._publish(children)
+
+    def close(self) -> None:
+        self._node.destroy_node()
+        self._ctx.try_shutdown()
+
+
+def launch(
+    *,
+    graph: str | Path = DEFAULT_GRAPH,
+    params: str | Path | None = None,
+    replay: str | Path | None = None,
+    rate: float = 1.0,
+    record: str | Path | None = None,
+    diagnostics: bool = True,
+    out: Callable[[str], None] | None = None,
+) -> int:
+    """Run the graph until SIGINT/SIGTERM or the end of the replay; return the exit code."""
+    workdir = Path(tempfile.mkdtemp(prefix="biro-launch-"))
+    override_file, override = (None, {})
+    if params is not None:
+        override_file, override = split_params_file(params, workdir)
+    config = load_graph(graph, override)
+    specs = plan(config, replay=replay, rate=rate, record=record, params_override=override_file,
+                 warn=out or (lambda t: print(t, flush=True)))
+    log_dir = Path(os.environ["ROS_LOG_DIR"]) if os.environ.get("ROS_LOG_DIR") else (
+        Path(record) / "log" if record else workdir / "log")
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = child_environment(config, log_dir)
+    # The launcher's own rclpy (for /diagnostics) uses the same network settings as the nodes.
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
+        os.environ[key] = env[key]
+    if config.static_peers:
+        os.environ["ROS_STATIC_PEERS"] = env["ROS_STATIC_PEERS"]
+    diag = None
+    if diagnostics:
+        try:
+            diag = LaunchDiagnostics()
+        except Exception as exc:  # rclpy missing or broken: supervise anyway
+            print(f"[biro launch] no /diagnostics from the launcher: {exc}", file=sys.stderr)
+    sup = Supervisor(config, specs, env, out=out, diagnostics=diag)
+
+    def _on_signal(signum: int, _frame: Any) -> None:
+        if not sup.stop_requested:
+            sup.report(f"received {signal.Signals(signum).name}: shutting down")
+        sup.stop_requested = True
+
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        mode = "live" if replay is None else f"replaying {replay} at {rate:g}x"
+        sup.report(f"{mode}; DDS discovery {config.discovery_range}, domain {env['ROS_DOMAIN_ID']}, "
+                   f"logs in {log_dir}")
+        return sup.run()
+    finally:
+        sup.stop_requested = True
+        sup.shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
+        if diag is not None:
+            diag.close()

@@ -1,0 +1,118 @@
+"""Run one rclpy node as a process with shutdown that works every time.
+
+rclpy's default signal handling fails about one SIGINT in four when several nodes start together
+(`RCLError: context is invalid`, see ros2-from-pip.md). Here the process owns SIGINT/SIGTERM: a
+handler only sets a flag, the loop spins with a short timeout, and the node is destroyed before
+the context is shut down. Used by every `biro_*/node.py`:
+
+    def main(argv: list[str] | None = None) -> int:
+        return run_node(MyNode, argv)
+
+A node ends the process itself (e.g. the CAN bridge at the end of a replayed log) by setting
+`node.finished = True` and optionally `node.exit_code`; `node.close()`, when defined, runs before
+the node is destroyed (the recorder closes its bag there).
+"""
+
+from __future__ import annotations
+
+import inspect
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from typing import Any
+
+MAX_CONSECUTIVE_ERRORS = 50
+
+
+def run_node(
+    node_factory: Callable[..., Any],
+    args: Sequence[str] | None = None,
+    *,
+    context: Any = None,
+    stop_event: threading.Event | None = None,
+    spin_timeout_s: float = 0.1,
+) -> int:
+    """Create the node with `node_factory(context=ctx)` (or `()` if it takes no context), spin it
+    until SIGINT/SIGTERM, `stop_event`, or `node.finished`; return the process exit code.
+
+    `args` are the process arguments (sys.argv when None) including `--ros-args ...`. With a
+    given `context` (in-process tests) rclpy is initialised on it and no signal handler is
+    installed; stop it with `stop_event`.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    argv = list(sys.argv if args is None else args)
+    stop = stop_event or threading.Event()
+    own_context = context is None
+    ctx = Context() if own_context else context
+    previous: dict[int, Any] = {}
+    if own_context and threading.current_thread() is threading.main_thread():
+        def _on_signal(signum: int, _frame: Any) -> None:
+            stop.set()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, _on_signal)
+    rclpy.init(args=argv, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    executor = None
+    code = 0
+    try:
+        node = node_factory(context=ctx) if _takes_context(node_factory) else node_factory()
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        errors = 0
+        while not stop.is_set() and not getattr(node, "finished", False) and ctx.ok():
+            try:
+                executor.spin_once(timeout_sec=spin_timeout_s)
+                errors = 0
+            except (KeyboardInterrupt, ExternalShutdownException):
+                break
+            except Exception:  # a callback raised: report it, keep the node alive
+                errors += 1
+                _log(node, f"callback error ({errors} in a row):\n{traceback.format_exc()}")
+                if errors >= MAX_CONSECUTIVE_ERRORS:
+                    _log(node, f"{errors} callback errors in a row: giving up")
+                    code = 1
+                    break
+                time.sleep(0.01)
+        code = code or int(getattr(node, "exit_code", 0) or 0)
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                try:
+                    close()
+                except Exception:
+                    _log(node, f"close() failed:\n{traceback.format_exc()}")
+            if executor is not None:
+                executor.remove_node(node)
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if ctx.ok():
+            ctx.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return code
+
+
+def _takes_context(factory: Callable[..., Any]) -> bool:
+    """True when the factory accepts `context=` (a Node subclass passing **kwargs on does)."""
+    try:
+        params = inspect.signature(factory).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == "context" or p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
+
+
+def _log(node: Any, text: str) -> None:
+    try:
+        node.get_logger().error(text)
+    except Exception:
+        print(text, file=sys.stderr, flush=True)

@@ -1,0 +1,238 @@
+"""The launcher: plan from the YAML, restart with limit and back-off, clean shutdown, no orphans."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from biro_bringup.launcher import NodeSpec, load_graph, plan
+from biro_core.errors import BiroInputError
+
+TEST_NODE = "biro_bringup.testing_nodes"
+
+
+def _graph(tmp_path: Path, nodes: list[dict], **sections) -> Path:
+    g = {"restart": {"max_restarts": 2, "window_s": 60, "backoff_s": 0.2, "backoff_max_s": 1.0},
+         "shutdown": {"drain_s": 0.5, "sigint_timeout_s": 3.0, "sigterm_timeout_s": 3.0}, "nodes": nodes}
+    g.update(sections)
+    p = tmp_path / "graph.yaml"
+    p.write_text(yaml.safe_dump(g))
+    return p
+
+
+def _talker(name: str, marker: Path, **params) -> dict:
+    return {"name": name, "module": TEST_NODE, "required": params.pop("required", True),
+            "role": params.pop("role", ""), "parameters": {"marker_dir": str(marker), "topic": f"/test/{name}",
+                                                           **params}}
+
+
+def _pids(marker: Path, name: str) -> list[int]:
+    return sorted(int(p.suffix[1:]) for p in marker.glob(f"{name}.*"))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is dead for our purpose
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _launch(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _wait_for(pred, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
+# ---- plan (pure) ------------------------------------------------------------------------------
+
+def test_default_graph_plans_bridge_in_log_mode_and_recorder(tmp_path: Path) -> None:
+    cfg = load_graph()
+    assert cfg.discovery_range == "LOCALHOST"
+    log = tmp_path / "ride.log"
+    log.write_text("(0.0) can0 100#00\n")
+    specs = plan(cfg, replay=log, rate=7.5, record=tmp_path / "rec", available=lambda m: True, warn=lambda t: None)
+    by = {s.name: s for s in specs}
+    assert "bag_player" not in by
+    assert by["can_bridge"].overrides == {"source": "log", "log_path": str(log.resolve()), "rate": 7.5}
+    assert by["recorder"].overrides["output_dir"] == str((tmp_path / "rec").resolve())
+    cmd = by["can_bridge"].command("py")
+    assert cmd[:4] == ["py", "-m", "biro_can_bridge.node", "--ros-args"]
+    assert "__node:=can_bridge" in cmd and "source:=log" in cmd and "rate:=7.5" in cmd
+
+
+def test_bag_replay_uses_player_and_sim_time(tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    specs = plan(load_graph(), replay=bag, rate=2.0, available=lambda m: True, warn=lambda t: None)
+    by = {s.name: s for s in specs}
+    assert "can_bridge" not in by and "recorder" not in by
+    assert by["bag_player"].overrides["bag_path"] == str(bag.resolve()) and by["bag_player"].required
+    assert by["bag_player"].overrides["use_sim_time"] is False
+    assert by["dynamics"].overrides["use_sim_time"] is True
+
+
+def test_missing_modules_are_skipped_but_not_the_replay_source(tmp_path: Path) -> None:
+    warnings: list[str] = []
+    specs = plan(load_graph(), available=lambda m: m != "biro_dynamics.node", warn=warnings.append)
+    assert "dynamics" not in {s.name for s in specs}
+    assert any("dynamics" in w and "not installed" in w for w in warnings)
+    log = tmp_path / "x.log"
+    log.write_text("")
+    with pytest.raises(BiroInputError, match="can_bridge"):
+        plan(load_graph(), replay=log, available=lambda m: m != "biro_can_bridge.node", warn=lambda t: None)
+
+
+def test_bad_launch_yaml_names_file_and_entry(tmp_path: Path) -> None:
+    p = _graph(tmp_path, [{"name": "a", "module": TEST_NODE, "colour": "red"}])
+    with pytest.raises(BiroInputError, match=r"graph.yaml: nodes\[0\]: unknown key.*colour"):
+        load_graph(p)
+    p = _graph(tmp_path, [{"name": "a", "module": TEST_NODE}], ros={"discovery_range": "EVERYWHERE"})
+    with pytest.raises(BiroInputError, match="discovery_range"):
+        load_graph(p)
+    with pytest.raises(BiroInputError, match="no such file"):
+        plan(load_graph(), replay=tmp_path / "missing.log", available=lambda m: True)
+
+
+def test_params_override_widens_discovery_on_purpose(tmp_path: Path) -> None:
+    from biro_bringup.launcher import child_environment, split_params_file
+
+    f = tmp_path / "p.yaml"
+    f.write_text("biro_launch:\n  ros: {discovery_range: SUBNET}\n/**:\n  ros__parameters: {x: 1}\n")
+    ros_file, section = split_params_file(f, tmp_path)
+    cfg = load_graph(override=section)
+    assert cfg.discovery_range == "SUBNET"
+    assert yaml.safe_load(ros_file.read_text()) == {"/**": {"ros__parameters": {"x": 1}}}
+    env = child_environment(cfg, tmp_path, base={"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    env = child_environment(load_graph(), tmp_path, base={"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # only the YAML widens it
+
+
+def test_node_command_line() -> None:
+    s = NodeSpec(name="n", module="m.x", params=[Path("/a.yaml")], remaps={"/in": "/out"},
+                 overrides={"flag": True, "path": "/tmp/a b", "channels": ["can0", "can1"]})
+    cmd = s.command("py")
+    assert cmd[cmd.index("--params-file") + 1] == "/a.yaml"
+    assert "/in:=/out" in cmd and "flag:=true" in cmd and "channels:=[can0, can1]" in cmd
+    assert yaml.safe_load(cmd[cmd.index("-p", cmd.index("flag:=true")) + 1].split(":=", 1)[1]) == "/tmp/a b"
+
+
+# ---- processes --------------------------------------------------------------------------------
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_required_node_that_dies_is_restarted_up_to_the_limit(tmp_path: Path) -> None:
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("crasher", marker, exit_after_s=0.3, exit_code=3),
+                          _talker("steady", marker)])
+    t0 = time.monotonic()
+    p = _launch(["--graph", str(g)])
+    out, _ = p.communicate(timeout=45)
+    assert p.returncode == 1, out
+    assert len(_pids(marker, "crasher")) == 3, out  # first start + 2 restarts
+    assert "restarting in 0.2 s (restart 1/2)" in out and "restarting in 0.4 s (restart 2/2)" in out, out
+    assert "giving up" in out
+    assert all(not _alive(pid) for pid in _pids(marker, "steady") + _pids(marker, "crasher"))
+    assert time.monotonic() - t0 < 40
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_killed_node_restarts_and_graph_keeps_running(tmp_path: Path) -> None:
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("victim", marker), _talker("optional", marker, required=False)])
+    p = _launch(["--graph", str(g)])
+    try:
+        _wait_for(lambda: _pids(marker, "victim") and _pids(marker, "optional"), 20, "both nodes")
+        first = _pids(marker, "victim")[0]
+        os.kill(first, signal.SIGKILL)
+        _wait_for(lambda: len(_pids(marker, "victim")) == 2, 20, "the restarted node")
+        os.kill(_pids(marker, "optional")[0], signal.SIGKILL)
+        time.sleep(1.0)
+        assert p.poll() is None  # an optional node's death does not stop the graph
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, out
+    assert "victim was killed by SIGKILL; restarting" in out
+    assert "optional was killed by SIGKILL; not required, not restarted" in out
+    assert len(_pids(marker, "optional")) == 1
+    assert not any(_alive(pid) for pid in _pids(marker, "victim"))
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_all_nodes_in_bounded_time(tmp_path: Path, sig: signal.Signals) -> None:
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("a", marker), _talker("b", marker), _talker("stubborn", marker, mode="stubborn")],
+               shutdown={"sigint_timeout_s": 1.0, "sigterm_timeout_s": 2.0})
+    p = _launch(["--graph", str(g)])
+    try:
+        _wait_for(lambda: all(_pids(marker, n) for n in ("a", "b", "stubborn")), 25, "three nodes")
+        pids = [pid for n in ("a", "b", "stubborn") for pid in _pids(marker, n)]
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        p.send_signal(sig)
+        out, _ = p.communicate(timeout=15)
+        took = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, out
+    assert f"received {sig.name}" in out
+    assert "stubborn still running: sending SIGTERM" in out  # it ignores SIGINT only
+    assert took < 1.0 + 2.0 + 3.0, out
+    assert not [pid for pid in pids if _alive(pid)]
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_killing_the_launcher_leaves_no_orphans(tmp_path: Path) -> None:
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("a", marker), _talker("b", marker)])
+    p = _launch(["--graph", str(g)])
+    _wait_for(lambda: _pids(marker, "a") and _pids(marker, "b"), 25, "two nodes")
+    pids = _pids(marker, "a") + _pids(marker, "b")
+    p.kill()
+    p.communicate(timeout=10)
+    _wait_for(lambda: not any(_alive(pid) for pid in pids), 10, "children to die with the launcher")
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_replay_end_stops_graph_with_exit_0(tmp_path: Path) -> None:
+    marker = tmp_path / "m"
+    log = tmp_path / "ride.log"
+    log.write_text("(0.000000) can0 100#00\n")
+    g = _graph(tmp_path, [_talker("source", marker, role="can_source", exit_after_s=1.5, exit_code=0),
+                          _talker("other", marker)])
+    t0 = time.monotonic()
+    p = _launch(["--graph", str(g), "--replay", str(log), "--rate", "4"])
+    out, _ = p.communicate(timeout=40)
+    assert p.returncode == 0, out
+    assert "source finished the replay" in out and "all nodes stopped" in out
+    assert "restarting" not in out
+    assert not any(_alive(pid) for pid in _pids(marker, "other"))
+    assert time.monotonic() - t0 < 30

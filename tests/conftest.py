@@ -1,0 +1,90 @@
+"""Shared test set-up: every test session gets its own isolated ROS 2 network.
+
+Set at import time (before any test imports rclpy or starts a subprocess, which inherit them):
+ROS_DOMAIN_ID derived from the pid (1..101), DDS discovery on localhost only, and ROS_LOG_DIR in
+a temp folder, so parallel test runs of several engineers on this machine never see each other
+and nothing is written under ~/.ros.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROS_DOMAIN_ID = 1 + os.getpid() % 101
+os.environ["ROS_DOMAIN_ID"] = str(ROS_DOMAIN_ID)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_STATIC_PEERS", None)
+_LOG_DIR = tempfile.mkdtemp(prefix="biro-test-roslog-")
+os.environ["ROS_LOG_DIR"] = _LOG_DIR
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    shutil.rmtree(_LOG_DIR, ignore_errors=True)
+
+
+def _rclpy_available() -> bool:
+    try:
+        import rclpy  # noqa: F401
+    except Exception:
+        return False
+    return True
+
+
+@pytest.fixture
+def ros_context() -> Iterator[object]:
+    """A fresh, initialised rclpy Context for one test (shut down afterwards, even on failure)."""
+    if not _rclpy_available():
+        pytest.skip("rclpy is not importable: run `make setup`")
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    ctx = Context()
+    rclpy.init(args=[], context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield ctx
+    finally:
+        if ctx.ok():
+            ctx.try_shutdown()
+
+
+@pytest.fixture
+def spin_until(ros_context: object):
+    """spin_until(executor, predicate, timeout_s): spin until predicate() or fail after timeout."""
+    import time
+
+    def _spin(executor, predicate, timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"condition not met within {timeout_s} s")
+            executor.spin_once(timeout_sec=0.05)
+
+    return _spin
+
+
+@pytest.fixture
+def no_thread_leak() -> Iterator[None]:
+    """Fail a test that leaves extra non-daemon threads running."""
+    before = {t.ident for t in threading.enumerate()}
+    yield
+    extra = [t for t in threading.enumerate() if t.ident not in before and t.is_alive() and not t.daemon]
+    assert not extra, f"threads left running: {[t.name for t in extra]}"
+
+
+def real_data_dir() -> Path | None:
+    """../shared/data beside the project root, or $BIRO_REAL_DATA; None when neither exists."""
+    env = os.environ.get("BIRO_REAL_DATA")
+    if env and Path(env).is_dir():
+        return Path(env)
+    p = PROJECT_ROOT.parent / "shared" / "data"
+    return p if p.is_dir() else None
