@@ -141,6 +141,8 @@ def simulate(
     pedal_b = np.zeros(n)
     saturated = np.zeros(n, dtype=bool)
     v, d = 0.0, 0.0
+    h_now = float(route.at(0.0)[0]) if route is not None else 0.0
+    height = np.zeros(n)
     st = RideState(speed=0.0, accel=0.0, slope=0.0, heading=0.0 if route is not None else None,
                    ambient_temp_k=temp_k if has_temp else None, air_density=rho0, soc=soc0)
     for k in range(n):
@@ -161,16 +163,18 @@ def simulate(
             v_next = v + a * dt
             if v_next < 0.0:
                 v_next, a = 0.0, -v / dt
-        speed[k], accel[k], dist[k], slope[k], heading[k] = v, a, d, s, h
+        speed[k], accel[k], dist[k], slope[k], heading[k], height[k] = v, a, d, s, h, h_now
         pedal_a[k], pedal_b[k] = a_p, b_p
         saturated[k] = (a_p >= 1.0 and target[k] > v + 0.1) or (b_p >= 1.0 and target[k] < v - 0.1)
-        d += v * dt + 0.5 * a * dt * dt
+        step = v * dt + 0.5 * a * dt * dt
+        d += step
+        h_now += step * s / math.sqrt(1.0 + s * s)  # dh = sin α · ds: the road the car drove
         v = v_next
     saturated |= target > limits.top_speed_mps
 
     if route is not None:
-        elev, _hdg, lat, lon = route.at(dist)
-        elevation = np.asarray(elev, dtype=float)
+        _elev, _hdg, lat, lon = route.at(dist)
+        elevation = height  # consistent with the slope the car felt (the route's smoothed profile)
         lat, lon = np.asarray(lat, dtype=float), np.asarray(lon, dtype=float)
     else:
         elevation = np.zeros(n)

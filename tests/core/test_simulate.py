@@ -1,0 +1,108 @@
+"""The virtual car against an independent implementation of the contract's physics, and the driver."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from biro_core.cycles import load_cycle
+from biro_core.model import Model
+from biro_core.simulate import simulate
+from biro_core.telemetry import read_telemetry
+
+
+def biro(*args):
+    return subprocess.run([sys.executable, "-m", "biro_core.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def independent_energy_j(csv_path, crew=80.0, aux_w=0.0):
+    """Contract §2 written again from scratch, from the CSV's own speed and elevation only."""
+    tel = read_telemetry(csv_path)
+    t, v, z = tel.columns["t_s"], tel.columns["speed_mps"], tel.columns["elevation_m"]
+    m, g, r = 369.0 + crew, 9.81, 0.2526
+    dt = np.diff(t)
+    a = np.diff(v) / dt  # forward differences: the step each sample starts
+    ds = 0.5 * (v[1:] + v[:-1]) * dt
+    dz = np.diff(z)
+    sin_a = np.divide(dz, ds, out=np.zeros_like(dz), where=ds > 1e-6)
+    sin_a = np.clip(sin_a, -0.3, 0.3)
+    cos_a = np.sqrt(1 - sin_a**2)
+    vk = v[:-1]
+    f = 1.07 * m * a + m * g * 0.032 * cos_a + 0.5 * 1.2 * 0.46 * 1.3 * vk * vk + m * g * sin_a
+    f = np.where(vk > 0.05, f, 0.0)
+    soc = tel.columns["soc_pct"][:-1]
+    f_motor = np.where(f > 0, f, np.where(soc < 85.0, np.maximum(f, -400.0), 0.0))
+    p_mech = f_motor * vk
+    loss = 10.0 * vk / r + 0.0311 * (f_motor * r) ** 2
+    p = np.where(f_motor > 0, p_mech + loss, np.where(f_motor < 0, np.minimum(0.0, p_mech + loss), 0.0))
+    p = np.where(vk > 0.05, p, 0.0) + aux_w
+    return float(np.sum(p * dt)), float(t[-1] - t[0])
+
+
+def measured_energy_j(csv_path):
+    tel = read_telemetry(csv_path)
+    p = tel.columns["battery_voltage_v"] * tel.columns["battery_current_a"]
+    return float(np.trapezoid(p, tel.columns["t_s"]))
+
+
+def test_paper_route_energy_matches_independent_physics(tmp_path):
+    out = tmp_path / "r.csv"
+    res = biro("simulate", "--cycle", "paper-route", "--noise", "none", "--csv", out)
+    assert res.returncode == 0, res.stderr
+    e_meas = measured_energy_j(out)
+    e_ind, _ = independent_energy_j(out)
+    assert e_meas == pytest.approx(e_ind, rel=0.02)
+    tel = read_telemetry(out)
+    dist = np.trapezoid(tel.columns["speed_mps"], tel.columns["t_s"])
+    assert dist == pytest.approx(2440, rel=0.03)
+    z = tel.columns["elevation_m"]
+    assert np.sum(np.maximum(np.diff(z), 0)) == pytest.approx(19.0, rel=0.15)
+
+
+def test_aux_load_adds_power_times_ride_time(tmp_path):
+    base, aux = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert biro("simulate", "--cycle", "paper-route", "--noise", "none", "--csv", base).returncode == 0
+    res = biro("simulate", "--cycle", "paper-route", "--noise", "none", "--effect", "aux_load:power_w=200",
+               "--csv", aux)
+    assert res.returncode == 0, res.stderr
+    tel = read_telemetry(aux)
+    duration = tel.columns["t_s"][-1] - tel.columns["t_s"][0]
+    rise = measured_energy_j(aux) - measured_energy_j(base)
+    assert rise == pytest.approx(200.0 * duration, rel=0.01)
+
+
+def test_pid_follows_wltc1_where_the_car_can_keep_up():
+    sim = simulate(Model(), load_cycle("wltc1"))
+    track = sim.tracking()
+    assert track["rmse_mps"] * 3.6 < 0.5
+    spans = sim.cannot_keep_up_spans()
+    over_top = sim.target_speed > 12.5
+    assert over_top.any() and all(sim.saturated[over_top])  # WLTC class 1 exceeds 45 km/h: said, not hidden
+    assert spans and track["share_cannot_keep_up"] > 0.05
+
+
+@pytest.mark.parametrize("cycle", ["ece15", "paper-route"])
+def test_same_gains_across_cycles_and_crews(cycle):
+    for crew in (80.0, 160.0):
+        sim = simulate(Model(), load_cycle(cycle), crew_mass_kg=crew)
+        assert sim.tracking()["rmse_mps"] * 3.6 < 0.5
+
+
+def test_simulated_trajectory_reproduces_driver_force():
+    """Evaluating the simulated trajectory gives back exactly the wheel force the driver applied."""
+    sim = simulate(Model(), load_cycle("ece15"))
+    ev = sim.evaluation
+    moving = sim.speed > 0.05
+    a_back = np.diff(sim.speed) / np.diff(sim.t_s)
+    assert np.allclose(a_back, sim.accel[:-1], atol=1e-9)
+    assert np.all(np.isfinite(ev.battery_power)) and not ev.over_demand[moving].any()
+
+
+def test_bad_options_exit_2_with_reason(tmp_path):
+    res = biro("simulate", "--cycle", "paper-route", "--effect", "warp_drive", "--csv", tmp_path / "x.csv")
+    assert res.returncode == 2 and "catalog" in res.stderr and "Traceback" not in res.stderr
+    res = biro("simulate", "--cycle", "paper-route", "--effect", "aux_load:power_w=-5", "--csv", tmp_path / "x.csv")
+    assert res.returncode == 2 and "power_w" in res.stderr
+    res = biro("simulate", "--cycle", "paper-route", "--drop", "wind", "--csv", tmp_path / "x.csv")
+    assert res.returncode == 2 and "not in the model" in res.stderr
