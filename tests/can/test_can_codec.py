@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make_ride
+from can_rides import make_ride
 
 from biro_can_bridge.codec import (
     WHEEL_RADIUS_M,
