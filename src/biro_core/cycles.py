@@ -357,7 +357,7 @@ class PaperDriving:
     uturn_mps: float = 7.0 * KMH
     yard_mps: float = 9.0 * KMH  # garage exit/entry and the yard
     accel_mps2: float = 0.9  # gentle city acceleration ...
-    accel_power_mps3: float = 4.5  # ... falling as 4.5/v above 5 m/s (a 4 kW car, ~530 kg)
+    accel_power_mps3: float = 3.5  # ... falling as 3.5/v above 3.9 m/s (a 4 kW car, ~450-530 kg)
     decel_mps2: float = 1.0
     # (outbound light index, direction 'out'/'back', red wait s): one red light at each light
     red_lights: tuple[tuple[int, str, float], ...] = ((0, "out", 20.0), (2, "out", 30.0), (1, "back", 25.0))

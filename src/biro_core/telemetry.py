@@ -530,7 +530,7 @@ def write_telemetry(
             arr = np.asarray(tel.columns[name], dtype=np.float64)
             if arr.shape[0] != n:
                 raise BiroInputError(f"cannot write {path}: column {name!r} has {arr.shape[0]} rows, not {n}")
-            cols.append(arr.tolist())
+            cols.append((arr + 0.0).tolist())  # + 0.0 turns -0.0 into 0.0
             fmts.append(formats.get(name, EXTRA_FORMAT))
         else:
             cols.append([v.replace(",", ";") for v in tel.extra_text[name]])
