@@ -1,0 +1,178 @@
+"""`biro export BAG --csv OUT.csv`: a recorded bag as telemetry CSV v1 (contract §1).
+
+Rows follow the 50 Hz /biro/motor stream (or /biro/battery when a bag has no motor data); every
+other signal is held at its last value (zero-order hold, causal) while fresher than `max_age`,
+else left empty. Time is the messages' header stamp (bus time), falling back to the bag time.
+Signs: the CSV's `battery_current_a` is positive when the battery discharges, the opposite of
+sensor_msgs/BatteryState, so the current is negated here. Written with
+biro_core.telemetry.write_telemetry, so the rows pass the same checks as any reader applies.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from biro_bringup.bagio import header_stamp_ns, typestore
+from biro_core.errors import BiroInputError
+
+# topic -> {column: function(msg) -> float}; the base streams first.
+EXTRACT: dict[str, dict[str, Any]] = {
+    "/biro/motor": {
+        "speed_mps": lambda m: m.vehicle_speed_mps,
+        "accel_pedal": lambda m: m.accel_pedal,
+        "brake_pedal": lambda m: m.brake_pedal,
+    },
+    "/biro/battery": {
+        "battery_voltage_v": lambda m: m.voltage,
+        "battery_current_a": lambda m: -m.current,  # ROS: negative discharging; CSV: positive
+        "soc_pct": lambda m: 100.0 * m.percentage,
+    },
+    "/biro/pressure": {"pressure_pa": lambda m: m.fluid_pressure},
+    "/biro/ambient_temperature": {"ambient_temp_c": lambda m: m.temperature},
+    "/biro/fix": {
+        "lat_deg": lambda m: m.latitude if m.status.status >= 0 else math.nan,
+        "lon_deg": lambda m: m.longitude if m.status.status >= 0 else math.nan,
+        "gnss_alt_m": lambda m: m.altitude if m.status.status >= 0 else math.nan,
+    },
+    "/biro/gnss": {
+        "pdop": lambda m: m.pdop,
+        "heading_deg": lambda m: math.degrees(m.course_rad) % 360.0,
+    },
+    "/biro/elevation": {"altitude_m": lambda m: m.altitude_m, "slope": lambda m: m.slope},
+}
+# Longest hold per topic, s: a value older than this is missing, not stale data passed as fresh.
+MAX_AGE_S: dict[str, float] = {"/biro/motor": 0.5, "/biro/battery": 0.5, "/biro/pressure": 2.0,
+                               "/biro/ambient_temperature": 2.0, "/biro/fix": 3.0, "/biro/gnss": 3.0,
+                               "/biro/elevation": 2.0}
+COLUMN_ORDER = ["t_s", "speed_mps", "battery_voltage_v", "battery_current_a", "soc_pct", "pressure_pa",
+                "ambient_temp_c", "lat_deg", "lon_deg", "gnss_alt_m", "pdop", "heading_deg", "accel_pedal",
+                "brake_pedal", "altitude_m", "slope"]
+
+
+def _bag_dir(path: Path) -> Path:
+    if path.is_file() and path.suffix == ".mcap":
+        path = path.parent
+    if not path.exists():
+        raise BiroInputError(f"{path}: no such bag")
+    if not (path / "metadata.yaml").is_file():
+        raise BiroInputError(f"{path}: not a rosbag2 bag (no metadata.yaml)")
+    return path
+
+
+def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    """Per topic: {'t': ns array, column: values}; plus facts for the metadata (rental)."""
+    from rosbags.highlevel import AnyReader
+
+    bag = _bag_dir(Path(bag))
+    rows: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    rental: list[tuple[int, int, float]] = []
+    bad: dict[str, int] = defaultdict(int)
+    try:
+        with AnyReader([bag], default_typestore=typestore()) as reader:
+            conns = [c for c in reader.connections if c.topic in EXTRACT or c.topic == "/biro/rental"]
+            for conn, t_bag, raw in reader.messages(connections=conns):
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                except Exception:
+                    bad[conn.topic] += 1
+                    continue
+                t = header_stamp_ns(msg) or t_bag
+                if conn.topic == "/biro/rental":
+                    rental.append((t, int(msg.rental_id), float(msg.crew_mass_kg)))
+                    continue
+                r = rows[conn.topic]
+                r["t"].append(t)
+                for col, fn in EXTRACT[conn.topic].items():
+                    try:
+                        v = float(fn(msg))
+                    except (TypeError, ValueError):
+                        v = math.nan
+                    r[col].append(v if math.isfinite(v) else math.nan)
+    except BiroInputError:
+        raise
+    except Exception as exc:
+        raise BiroInputError(f"{bag}: cannot read bag ({type(exc).__name__}: {exc})") from exc
+    series = {}
+    for topic, r in rows.items():
+        t = np.asarray(r["t"], dtype=np.int64)
+        order = np.argsort(t, kind="stable")
+        series[topic] = {k: np.asarray(v)[order] for k, v in r.items()}
+    return series, {"rental": rental, "undecodable": dict(bad), "bag": bag}
+
+
+def _hold(t_src: np.ndarray, v_src: np.ndarray, t_out: np.ndarray, max_age_ns: float) -> np.ndarray:
+    """Last value at or before each t_out, NaN when none or older than max_age_ns."""
+    idx = np.searchsorted(t_src, t_out, side="right") - 1
+    out = np.full(t_out.shape, np.nan)
+    ok = idx >= 0
+    out[ok] = v_src[idx[ok]]
+    age = np.where(ok, t_out - t_src[np.maximum(idx, 0)], np.inf)
+    out[age > max_age_ns] = np.nan
+    return out
+
+
+def bag_to_telemetry(bag: str | Path) -> Any:
+    """A project bag as biro_core.telemetry.Telemetry (rows checked like any CSV)."""
+    from biro_core.telemetry import telemetry_from_columns
+
+    series, facts = read_bag_series(bag)
+    base_topic = "/biro/motor" if "/biro/motor" in series else "/biro/battery" if "/biro/battery" in series else None
+    missing = [t for t in ("/biro/motor", "/biro/battery") if t not in series]
+    if base_topic is None or "/biro/battery" not in series:
+        raise BiroInputError(f"{facts['bag']}: no {' or '.join(missing)} messages: cannot export speed and battery")
+    t = series[base_topic]["t"]
+    cols: dict[str, np.ndarray] = {}
+    for topic, extract in EXTRACT.items():
+        if topic not in series:
+            continue
+        s = series[topic]
+        age = MAX_AGE_S[topic] * 1e9
+        for col in extract:
+            cols[col] = s[col].astype(np.float64) if topic == base_topic else _hold(s["t"], s[col], t, age)
+    # Start where speed and battery are both known (the streams start a few ms apart).
+    have = ~np.isnan(cols["battery_voltage_v"])
+    if "speed_mps" not in cols:
+        raise BiroInputError(f"{facts['bag']}: no /biro/motor messages: cannot export speed_mps")
+    have &= ~np.isnan(cols["speed_mps"])
+    if not have.any():
+        raise BiroInputError(f"{facts['bag']}: /biro/motor and /biro/battery never overlap in time")
+    first = int(np.argmax(have))
+    t = t[first:]
+    cols = {k: v[first:] for k, v in cols.items()}
+    t0 = int(t[0])
+    out = {"t_s": (t - t0) / 1e9}
+    for name in COLUMN_ORDER[1:]:
+        if name in cols and not np.all(np.isnan(cols[name])):
+            out[name] = cols[name]
+    meta = {"vehicle": "biro",
+            "start_utc": datetime.fromtimestamp(t0 / 1e9, tz=UTC).isoformat(timespec="milliseconds")}
+    rental = [r for r in facts["rental"] if r[2] > 0]
+    if rental:
+        masses = sorted(r[2] for r in rental)
+        meta["crew_mass_kg"] = f"{masses[len(masses) // 2]:g}"  # median: robust to one garbled frame
+        meta["ride_id"] = str(rental[-1][1])
+    else:
+        meta["crew_mass_kg"] = "80"
+    meta["source_bag"] = Path(facts["bag"]).name
+    return telemetry_from_columns(out, meta, source=str(facts["bag"]))
+
+
+def export_bag(bag: str | Path, csv: str | Path, rate_hz: float | None = None) -> str:
+    """Write `bag` as telemetry CSV v1 to `csv`; return a one-line summary."""
+    from biro_core.telemetry import write_telemetry
+
+    tel = bag_to_telemetry(bag)
+    if rate_hz is not None and len(tel) > 1:
+        t = tel.columns["t_s"]
+        keep = np.unique(np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, 1.0 / rate_hz)))
+        tel = tel.select(keep[keep < len(t)])
+    write_telemetry(csv, tel)
+    skipped = f", {len(tel.issues)} rows reported and skipped" if tel.issues else ""
+    return (f"wrote {csv}: {len(tel)} rows, {tel.duration_s:.1f} s, columns "
+            f"{', '.join(tel.columns)}{skipped}")
