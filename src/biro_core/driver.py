@@ -43,6 +43,7 @@ class PidGains:
     ki: float = 0.4  # 1/s²
     kd: float = 0.05  # –
     preview_s: float = 0.5  # the driver looks this far ahead on the cycle
+    smoothing_s: float = 1.0  # and rounds the cycle's corners over this long (limits jerk)
 
 
 class PidDriver:

@@ -76,6 +76,16 @@ class SimResult:
         return spans
 
 
+def _moving_average(x: np.ndarray, width: int) -> np.ndarray:
+    """Centered moving average (edges: shrinking window), width in samples."""
+    if width <= 1:
+        return x.copy()
+    kernel = np.ones(width) / width
+    num = np.convolve(x, kernel, mode="same")
+    den = np.convolve(np.ones_like(x), kernel, mode="same")
+    return num / den
+
+
 def _interp_cursor(xs: np.ndarray, ys: np.ndarray):
     """Linear interpolation for a monotonically increasing query (O(1) per call, plain floats)."""
     xs_l, ys_l = xs.tolist(), ys.tolist()
@@ -116,9 +126,11 @@ def simulate(
     t = np.arange(0.0, t_end + 0.5 * dt, dt)
     n = t.size
     target = np.interp(t, cycle.t_s, cycle.speed_mps)
+    # the driver rounds the cycle's corners (jerk-limited, like a person): a 1 s moving average
+    smooth = _moving_average(target, max(1, int(round(driver.gains.smoothing_s / dt))))
     preview = driver.gains.preview_s
-    target_ahead = np.interp(t + preview, cycle.t_s, cycle.speed_mps)
-    target_accel = (target_ahead - target) / preview
+    ahead = np.interp(t + preview, t, smooth)
+    target_accel = (ahead - smooth) / preview
 
     route = cycle.route
     if route is not None:
@@ -154,7 +166,7 @@ def simulate(
         pt = model.point(st, crew, SCALAR)
         resist = pt.wheel_force if v > model.standstill else 0.0
         eff_mass = j_factor * pt.mass_kg
-        a_p, b_p, force = driver.command(target[k], target_accel[k], v, resist, eff_mass, dt)
+        a_p, b_p, force = driver.command(smooth[k], target_accel[k], v, resist, eff_mass, dt)
         if v <= model.standstill and force <= resist:
             a = 0.0  # the brakes hold a standing car; it does not roll backwards
             v_next = v
@@ -182,8 +194,12 @@ def simulate(
         lon = np.full(n, START_LON)
     pressure = pressure_at_altitude(elevation, temp_k, pressure_sea_level_pa)
     rho = air_density(pressure, temp_k)
+    # the force at a sample instant: the mean of the steps before and after it (the trajectory is
+    # piecewise linear in speed), so a centered derivative of the recorded speed recovers it
+    accel_at_sample = accel.copy()
+    accel_at_sample[1:] = 0.5 * (accel[1:] + accel[:-1])
     inputs = RideInputs(
-        t_s=t, speed=speed, accel=accel, slope=slope, crew_mass_kg=crew,
+        t_s=t, speed=speed, accel=accel_at_sample, slope=slope, crew_mass_kg=crew,
         heading=np.mod(heading, 2 * math.pi) if route is not None else None,
         ambient_temp_k=np.full(n, temp_k), air_density=rho, soc0=soc0,
     )

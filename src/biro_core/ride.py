@@ -1,0 +1,242 @@
+"""A recorded ride as the model needs it: open any RIDE, derive acceleration, slope, heading, density.
+
+Every offline command (diagnose, fit, elevation, export checks) and the live dynamics node prepare
+a ride through these functions, so they agree on the numbers.
+
+Derived signals, and why:
+- acceleration: local 4th-order fit of the speed over ±1 s (`numerics.smooth_derivative`); a
+  plain difference of quantized CAN speed would turn 0.01 km/h steps into spikes.
+- slope (rise/run, positive uphill): from `elevation_m` (an outside profile, e.g. the simulator's
+  road or a DEM) as the least-squares gradient over a 20 m window along travelled distance; else from
+  the barometer (temperature-compensated) over a longer window; else 0 and grade cannot be judged.
+- heading (0 = north, clockwise): `heading_deg`, else the GNSS track's bearing; else unknown.
+- air density: from pressure and temperature when both are logged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from biro_core.atmosphere import ZERO_C_K, air_density, altitude_from_pressure
+from biro_core.errors import BiroInputError
+from biro_core.model import RideInputs
+from biro_core.numerics import cumulative_trapezoid, sample_weights, smooth_derivative
+from biro_core.profile import Profile
+from biro_core.route import _smoothed_slope
+from biro_core.telemetry import Telemetry, read_telemetry
+
+SPEED_WINDOW_S = 2.0
+SLOPE_WINDOW_M = 20.0
+BARO_SLOPE_WINDOW_M = 60.0
+MIN_DURATION_S = 60.0
+MIN_DISTANCE_M = 200.0
+
+
+def load_ride(path: str | Path) -> Telemetry:
+    """Open a RIDE: telemetry CSV (contract §1), a rosbag2 bag of the project, or a candump log."""
+    p = Path(path)
+    if not p.exists():
+        raise BiroInputError(f"{p}: no such file or directory")
+    name = p.name.lower()
+    if p.is_dir() or name.endswith(".mcap") or name.endswith(".db3"):
+        from biro_bringup.bagio import bag_to_telemetry  # rosbags, no rclpy
+
+        return bag_to_telemetry(p)
+    if name.endswith((".log", ".asc", ".blf")):
+        from biro_can_bridge.codec import read_log_telemetry
+
+        return read_log_telemetry(p)
+    return read_telemetry(p)
+
+
+@dataclass
+class PreparedRide:
+    """Model inputs, the measured battery power and what the ride lets us judge."""
+
+    telemetry: Telemetry
+    inputs: RideInputs
+    measured_power: np.ndarray  # V·I at the terminals, W, positive discharging
+    weights: np.ndarray  # trapezoid weights (s) per sample
+    distance: np.ndarray  # m along travel
+    available: set[str] = field(default_factory=set)  # slope, heading, ambient_temp, soc, aux_known
+    notes: list[str] = field(default_factory=list)
+    slope_source: str = "none"
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.inputs.t_s[-1] - self.inputs.t_s[0])
+
+    @property
+    def measured_energy_j(self) -> float:
+        return float(np.sum(self.weights * self.measured_power))
+
+
+def heading_from_track(lat: np.ndarray, lon: np.ndarray, speed: np.ndarray, min_step_m: float = 2.0) -> np.ndarray:
+    """Bearing of the GNSS track (rad, 0 = north, clockwise), held while the car stands or fixes repeat."""
+    n = lat.size
+    out = np.full(n, np.nan)
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    idx = np.flatnonzero(ok)
+    if idx.size < 2:
+        return out
+    la, lo = np.radians(lat[idx]), np.radians(lon[idx])
+    # keep fixes that moved at least min_step_m from the last kept one
+    keep = [0]
+    for k in range(1, idx.size):
+        j = keep[-1]
+        dn = (la[k] - la[j]) * 6_371_000.0
+        de = (lo[k] - lo[j]) * 6_371_000.0 * math.cos(la[j])
+        if dn * dn + de * de >= min_step_m * min_step_m:
+            keep.append(k)
+    if len(keep) < 2:
+        return out
+    kk = np.array(keep)
+    dn = np.diff(la[kk]) * 6_371_000.0
+    de = np.diff(lo[kk]) * 6_371_000.0 * np.cos(la[kk][:-1])
+    bearing = np.mod(np.arctan2(de, dn), 2 * math.pi)
+    mid = idx[kk[:-1]] + 0.5 * (idx[kk[1:]] - idx[kk[:-1]])
+    unwrapped = np.unwrap(bearing)
+    out = np.mod(np.interp(np.arange(n), mid, unwrapped), 2 * math.pi)
+    return out
+
+
+def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) -> PreparedRide:
+    """Build model inputs from a telemetry ride; say what is missing and what therefore cannot be judged."""
+    cols = tel.columns
+    t = np.asarray(cols["t_s"], dtype=float)
+    if t.size < 10:
+        raise BiroInputError(f"{tel.source or 'ride'}: only {t.size} usable samples; a ride needs at least 10")
+    raw_v = np.asarray(cols["speed_mps"], dtype=float)
+    volt = np.asarray(cols["battery_voltage_v"], dtype=float)
+    amp = np.asarray(cols["battery_current_a"], dtype=float)
+    good = np.isfinite(t) & np.isfinite(raw_v) & np.isfinite(volt) & np.isfinite(amp)
+    notes: list[str] = []
+    if not good.all():
+        notes.append(f"{int((~good).sum())} samples without speed, voltage or current left out")
+        tel = tel.select(good)
+        cols = tel.columns
+        t, raw_v = cols["t_s"], cols["speed_mps"]
+        volt, amp = cols["battery_voltage_v"], cols["battery_current_a"]
+    if t.size < 10:
+        raise BiroInputError(f"{tel.source or 'ride'}: fewer than 10 samples with speed, voltage and current")
+    speed, accel = smooth_derivative(t, raw_v, SPEED_WINDOW_S)
+    speed = np.maximum(speed, 0.0)
+    distance = cumulative_trapezoid(speed, t)
+    available: set[str] = set()
+
+    def col(name: str) -> np.ndarray | None:
+        if tel.has(name):
+            arr = np.asarray(cols[name], dtype=float)
+            if np.isfinite(arr).any():
+                idx = np.flatnonzero(np.isfinite(arr))
+                return np.interp(np.arange(arr.size), idx, arr[idx])  # hold/interpolate gaps
+        return None
+
+    temp_c = col("ambient_temp_c")
+    pressure = col("pressure_pa")
+    slope = np.zeros_like(t)
+    slope_source = "none"
+    elevation = col("elevation_m")
+    span = float(distance[-1] - distance[0])
+    if span > 5.0 and elevation is not None:
+        slope = _slope_along(distance, elevation, SLOPE_WINDOW_M)
+        slope_source = "elevation_m"
+    elif span > 5.0 and pressure is not None:
+        tk = (temp_c if temp_c is not None else np.full_like(t, 15.0)) + ZERO_C_K
+        alt = altitude_from_pressure(pressure, tk, p_ref_pa=float(pressure[0]))
+        slope = _slope_along(distance, alt, BARO_SLOPE_WINDOW_M)
+        slope_source = "barometer"
+    if slope_source == "none":
+        notes.append("no elevation_m or pressure_pa: road taken as flat, grade cannot be judged")
+    else:
+        available.add("slope")
+        climb = float(np.sum(np.abs(np.diff(_profile_of(distance, slope)))))
+        if climb < 2.0:
+            notes.append(f"the ride is nearly flat ({climb:.1f} m of climb and descent): grade is hard to judge")
+            available.discard("slope")
+    heading = col("heading_deg")
+    if heading is not None:
+        heading = np.radians(np.mod(heading, 360.0))
+        available.add("heading")
+    else:
+        lat, lon = col("lat_deg"), col("lon_deg")
+        if lat is not None and lon is not None:
+            heading = heading_from_track(lat, lon, speed)
+            if np.isfinite(heading).any():
+                idx = np.flatnonzero(np.isfinite(heading))
+                heading = np.interp(np.arange(heading.size), idx, heading[idx])
+                available.add("heading")
+            else:
+                heading = None
+        if heading is None:
+            notes.append("no heading_deg or GNSS track: wind is judged as a pure headwind")
+    temp_k = None
+    if temp_c is not None:
+        temp_k = temp_c + ZERO_C_K
+        available.add("ambient_temp")
+    else:
+        notes.append("no ambient_temp_c: cold_road_load cannot be judged, air density from the profile")
+    rho = None
+    if pressure is not None and temp_k is not None:
+        rho = air_density(pressure, temp_k)
+    soc = col("soc_pct")
+    if soc is not None:
+        available.add("soc")
+        soc = soc / 100.0
+    aux = col("aux_power_w")
+    if aux is not None:
+        available.add("aux_known")
+    duration = float(t[-1] - t[0])
+    if duration < MIN_DURATION_S or span < MIN_DISTANCE_M:
+        msg = (
+            f"the ride is too short to tell effects apart ({duration:.0f} s, {span:.0f} m; "
+            f"at least {MIN_DURATION_S:.0f} s and {MIN_DISTANCE_M:.0f} m needed)"
+        )
+        if strict_length:
+            raise BiroInputError(msg)
+        notes.append(msg)
+    inputs = RideInputs(
+        t_s=t,
+        speed=speed,
+        accel=accel,
+        slope=slope,
+        crew_mass_kg=tel.crew_mass_kg,
+        heading=heading,
+        ambient_temp_k=temp_k,
+        air_density=rho,
+        soc_measured=soc,
+        aux_known_w=aux,
+    )
+    return PreparedRide(
+        telemetry=tel,
+        inputs=inputs,
+        measured_power=volt * amp,
+        weights=sample_weights(t),
+        distance=distance,
+        available=available,
+        notes=notes,
+        slope_source=slope_source,
+    )
+
+
+def _slope_along(distance: np.ndarray, height: np.ndarray, window_m: float) -> np.ndarray:
+    """Slope at each sample from a height profile over distance (standstill samples share a slope)."""
+    d_unique, first = np.unique(distance, return_index=True)
+    if d_unique.size < 3:
+        return np.zeros_like(distance)
+    # average the heights recorded at the same distance (a standing car logs many)
+    sums = np.zeros(d_unique.size)
+    counts = np.zeros(d_unique.size)
+    pos = np.searchsorted(d_unique, distance)
+    np.add.at(sums, pos, height)
+    np.add.at(counts, pos, 1.0)
+    slope_u = _smoothed_slope(d_unique, sums / counts, window_m)
+    return np.clip(np.interp(distance, d_unique, slope_u), -0.4, 0.4)
+
+
+def _profile_of(distance: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    return cumulative_trapezoid(slope, distance) if distance.size > 1 else np.zeros_like(distance)
