@@ -75,7 +75,7 @@ WRITER_SCRIPT = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     sys.path.insert(0, {tests!r})
-    from test_bagio import _motor, T0
+    from test_bringup_bagio import _motor, T0
     from biro_bringup.bagio import RideRecorder, RecorderConfig
     rec = RideRecorder(RecorderConfig(Path({out!r}), flush_interval_s=0.2), log=lambda t: None)
     i = 0

@@ -1,0 +1,145 @@
+"""Bag player node: publish a recorded bag's messages through the graph at `rate` x real time.
+
+The CDR bytes from the bag are published as they are (rclpy publishes serialized messages), so
+nothing is decoded. /clock carries the bag time, for nodes running with use_sim_time. The node
+sets `finished` at the end of the bag, so run_node exits 0 and the launcher stops the graph.
+Pacing (`ReplayClock`) is plain Python: message at bag time t goes out at wall time
+start + (t - t_first) / rate.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from biro_bringup import diagnostics as diag
+from biro_bringup.bagio import typestore
+from biro_bringup.noderunner import run_node
+from biro_bringup.params import declare
+from biro_bringup.recorder import message_class
+
+
+class ReplayClock:
+    """Maps bag time (ns) to wall time (monotonic s) for a replay at `rate` x real time."""
+
+    def __init__(self, t_first_ns: int, rate: float, start_wall: float) -> None:
+        self.t_first = t_first_ns
+        self.rate = rate
+        self.start = start_wall
+
+    def wall_at(self, t_ns: int) -> float:
+        return self.start + (t_ns - self.t_first) / 1e9 / self.rate
+
+    def bag_time(self, wall: float) -> int:
+        return self.t_first + int((wall - self.start) * self.rate * 1e9)
+
+
+class PlayerNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("bag_player", **kwargs)
+        bag = declare(self, "bag_path", "", "rosbag2 bag (folder) to play")
+        self.rate = declare(self, "rate", 1.0, "replay speed, x real time", min_value=1e-3, max_value=1e4)
+        self.publish_clock = declare(self, "publish_clock", True, "publish bag time on /clock")
+        self.start_delay = declare(self, "start_delay_s", 1.0, "wait for subscribers before the first message",
+                                   min_value=0.0, max_value=60.0)
+        self.wait_subs = declare(self, "wait_subscribers_s", 10.0, "then wait up to this for a first subscriber",
+                                 min_value=0.0, max_value=600.0)
+        self.finished = False
+        self.exit_code = 0
+        self.sent = 0
+        if not bag or not Path(bag).exists():
+            self.get_logger().error(f"bag_path {bag!r}: no such bag")
+            self.finished, self.exit_code = True, 2
+            return
+        from rosbags.highlevel import AnyReader
+
+        self.reader = AnyReader([Path(bag)], default_typestore=typestore())
+        self.reader.open()
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs: dict[int, Any] = {}
+        for conn in self.reader.connections:
+            try:
+                self.pubs[conn.id] = self.create_publisher(message_class(conn.msgtype), conn.topic, qos)
+            except (ImportError, AttributeError, ValueError) as exc:
+                self.get_logger().warning(f"not playing {conn.topic}: type {conn.msgtype} unavailable ({exc})")
+        from rosgraph_msgs.msg import Clock
+
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10) if self.publish_clock else None
+        self.messages: Iterator = iter(self.reader.messages())
+        self.pending: tuple | None = next(self.messages, None)
+        self.replay: ReplayClock | None = None
+        self.t_ready = time.monotonic() + self.start_delay
+        self.total = self.reader.message_count
+        self.get_logger().info(f"playing {bag}: {self.total} messages, {self.reader.duration / 1e9:.1f} s "
+                               f"at {self.rate:g}x")
+        self.create_timer(0.005, self._tick)
+        self.diag_pub = self.create_publisher(diag_type(), "/diagnostics", 10)
+        self.create_timer(1.0, self._diagnostics)
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        if self.finished or now < self.t_ready:
+            return
+        if self.replay is None and now < self.t_ready + self.wait_subs and not any(
+                p.get_subscription_count() for p in self.pubs.values()):
+            return  # nobody listening yet: the graph's nodes are still starting
+        if self.pending is None:
+            self._end()
+            return
+        if self.replay is None:
+            self.replay = ReplayClock(self.pending[1], self.rate, now)
+        sent_clock = False
+        while self.pending is not None and self.replay.wall_at(self.pending[1]) <= now:
+            conn, t_ns, raw = self.pending
+            if self.clock_pub is not None and not sent_clock:
+                self._send_clock(t_ns)
+                sent_clock = True
+            pub = self.pubs.get(conn.id)
+            if pub is not None:
+                pub.publish(bytes(raw))
+                self.sent += 1
+            self.pending = next(self.messages, None)
+        if not sent_clock and self.clock_pub is not None:
+            self._send_clock(self.replay.bag_time(now))
+
+    def _send_clock(self, t_ns: int) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def _end(self) -> None:
+        self.get_logger().info(f"end of bag: {self.sent} messages published")
+        self._diagnostics()
+        self.finished = True
+
+    def _diagnostics(self) -> None:
+        self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), diag.status(
+            f"{self.get_name()}: bag player", diag.OK, "finished" if self.pending is None else "playing",
+            {"sent": self.sent, "total": self.total, "rate": float(self.rate)})))
+
+    def close(self) -> None:
+        reader = getattr(self, "reader", None)
+        if reader is not None:
+            reader.close()
+
+
+def diag_type() -> Any:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    return DiagnosticArray
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(PlayerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
