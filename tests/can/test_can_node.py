@@ -1,0 +1,182 @@
+"""The CAN bridge node in-process: log replay to topics, live virtual bus, diagnostics, parameters."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from can_rides import make_ride
+
+from biro_can_bridge.codec import WHEEL_RADIUS_M, Codec, ride_to_messages, write_ride_log
+
+pytestmark = pytest.mark.ros
+
+TOPICS = {
+    "/biro/motor": ("biro_interfaces.msg", "MotorState"),
+    "/biro/battery": ("sensor_msgs.msg", "BatteryState"),
+    "/biro/pressure": ("sensor_msgs.msg", "FluidPressure"),
+    "/biro/ambient_temperature": ("sensor_msgs.msg", "Temperature"),
+    "/biro/humidity": ("sensor_msgs.msg", "RelativeHumidity"),
+    "/biro/fix": ("sensor_msgs.msg", "NavSatFix"),
+    "/biro/gnss": ("biro_interfaces.msg", "GnssStatus"),
+    "/biro/rental": ("biro_interfaces.msg", "RentalInfo"),
+    "/diagnostics": ("diagnostic_msgs.msg", "DiagnosticArray"),
+    "/clock": ("rosgraph_msgs.msg", "Clock"),
+}
+
+
+def _bridge(ctx, **params):
+    from rclpy.parameter import Parameter
+
+    from biro_can_bridge.node import CanBridgeNode
+
+    return CanBridgeNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def _listener(ctx, got: dict[str, list]):
+    import importlib
+
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    node = Node("can_test_listener", context=ctx)
+    qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    for topic, (mod, name) in TOPICS.items():
+        cls = getattr(importlib.import_module(mod), name)
+        got[topic] = []
+        node.create_subscription(cls, topic, lambda m, t=topic: got[t].append(m), qos)
+    return node
+
+
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def test_log_replay_publishes_every_topic_with_bus_time(ros_context, tmp_path: Path) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+
+    ride = make_ride(4.0)
+    ride["battery_current_a"] = np.full_like(ride["t_s"], 42.0)  # discharging
+    meta = {"crew_mass_kg": "91", "ride_id": "815", "occupants": "2", "start_utc": "2020-08-27T10:00:00Z"}
+    path = tmp_path / "ride.log"
+    write_ride_log(path, ride, meta)
+    got: dict[str, list] = {}
+    listener = _listener(ros_context, got)
+    bridge = _bridge(ros_context, source="log", log_path=str(path), rate=4.0, start_delay_s=0.5,
+                     end_delay_s=0.3)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(listener)
+    ex.add_node(bridge)
+    deadline = time.monotonic() + 20.0
+    try:
+        while not bridge.finished and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.01)
+        for _ in range(50):  # drain what is in flight
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        ex.shutdown()
+        bridge.destroy_node()
+        listener.destroy_node()
+    assert bridge.finished and bridge.exit_code == 0
+    # 4 s: 201 cycles of 20 ms, 41 of 100 ms, 5 of 1 s
+    assert len(got["/biro/motor"]) == 201 and len(got["/biro/battery"]) == 201
+    assert len(got["/biro/pressure"]) == 41 and len(got["/biro/ambient_temperature"]) == 41
+    assert got["/biro/humidity"] == []  # not in the ride: sent as not available, not published
+    assert len(got["/biro/fix"]) == 5 and len(got["/biro/gnss"]) == 5 and len(got["/biro/rental"]) == 5
+    t0 = _t(got["/biro/battery"][0].header.stamp)
+    assert t0 == pytest.approx(1598522400.0, abs=1e-6)  # stamped with bus time (the log's clock)
+    bat = got["/biro/battery"][10]
+    assert bat.current == pytest.approx(-42.0)  # ROS: negative = discharging
+    assert bat.power_supply_status == bat.POWER_SUPPLY_STATUS_DISCHARGING
+    assert bat.power_supply_technology == bat.POWER_SUPPLY_TECHNOLOGY_LIPO
+    tb = _t(bat.header.stamp) - t0
+    assert bat.percentage == pytest.approx((80.0 - 0.01 * tb) / 100.0, abs=1e-4)
+    mot = got["/biro/motor"][50]
+    tm = _t(mot.header.stamp) - t0
+    v = 6.0 + 4.0 * math.sin(tm / 5.0)
+    assert mot.vehicle_speed_mps == pytest.approx(v, abs=0.005)
+    assert mot.wheel_speed_left_radps == pytest.approx(v / WHEEL_RADIUS_M, abs=0.02)
+    assert mot.motor_torque_left_nm == pytest.approx(75.0 * math.sin(tm / 2.0), abs=0.1)
+    assert math.isnan(mot.inverter_temp_left_k)
+    assert 0.0 <= mot.accel_pedal <= 1.0
+    stamps = [_t(m.header.stamp) for m in got["/biro/motor"]]
+    assert np.all(np.diff(stamps) > 0.019) and np.all(np.diff(stamps) < 0.021)
+    rental = got["/biro/rental"][0]
+    assert (rental.rental_id, rental.occupants, rental.crew_mass_kg) == (815, 2, 91.0)
+    gnss = got["/biro/gnss"][1]
+    tg = _t(gnss.header.stamp) - t0
+    assert gnss.course_rad == pytest.approx(math.radians((350.0 + 2.0 * tg) % 360.0), abs=1e-3)
+    fix = got["/biro/fix"][1]
+    assert fix.latitude == pytest.approx(49.8388478 + 2e-5 * tg, abs=2e-7)
+    assert fix.status.status == 0 and fix.position_covariance[0] == pytest.approx((1.9 * 3.0) ** 2)
+    clocks = [_t(c.clock) for c in got["/clock"]]
+    assert clocks and np.all(np.diff(clocks) >= 0) and clocks[-1] == pytest.approx(stamps[-1], abs=0.01)
+    names = {s.name for d in got["/diagnostics"] for s in d.status}
+    assert {"can_bridge: MOTOR_L", "can_bridge: RENTAL", "can_bridge: bus"} <= names
+
+
+def test_live_virtual_bus_and_stale_diagnostics(ros_context) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+
+    codec = Codec()
+    channel = f"biro-node-{os.getpid()}"
+    got: dict[str, list] = {}
+    listener = _listener(ros_context, got)
+    bridge = _bridge(ros_context, source="virtual", channels=[channel], diagnostics_period_s=0.2)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(listener)
+    ex.add_node(bridge)
+    ex.spin_once(timeout_sec=0.05)  # the bridge opens its bus on the first poll
+    tx = can.Bus(interface="virtual", channel=channel)  # re-stamps with the wall clock: live bus
+    msgs = ride_to_messages(make_ride(1.0, full=False), {}, codec)
+    try:
+        for m in msgs:  # one second of motor + battery frames, sent in real time order
+            tx.send(m)
+        deadline = time.monotonic() + 10.0
+        while len(got["/biro/battery"]) < 51 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.01)
+        # then only the BMS keeps talking: MOTOR_L must go stale in the diagnostics
+        got["/diagnostics"].clear()
+        t_end = time.monotonic() + 1.0
+        bms = [m for m in msgs if m.arbitration_id == 0x130]
+        k = 0
+        while time.monotonic() < t_end:
+            tx.send(bms[k % len(bms)])
+            k += 1
+            for _ in range(2):
+                ex.spin_once(timeout_sec=0.01)
+        # the bridge's bus refuses to transmit: nothing can reach the vehicle through it
+        from biro_can_bridge.receiver import TransmitForbidden
+
+        with pytest.raises(TransmitForbidden):
+            bridge.rx.source.bus.send(can.Message(arbitration_id=0x110, is_extended_id=False, data=bytes(8)))
+    finally:
+        tx.shutdown()
+        ex.shutdown()
+        bridge.destroy_node()
+        listener.destroy_node()
+    assert len(got["/biro/battery"]) >= 51 and len(got["/biro/motor"]) == 51
+    last = {s.name: s for d in got["/diagnostics"] for s in d.status}
+    motor_l = last["can_bridge: MOTOR_L"]
+    assert motor_l.level == bytes([3]) and motor_l.message == "stale"
+    assert last["can_bridge: BMS_PACK"].level == bytes([0])
+    rate = float(next(kv.value for kv in last["can_bridge: BMS_PACK"].values if kv.key == "rate_hz"))
+    assert rate > 20.0
+
+
+def test_bad_parameters_are_refused_with_their_name(ros_context, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="log_path"):
+        _bridge(ros_context, source="log", log_path="")
+    with pytest.raises(ValueError, match="log_path.*not found"):
+        _bridge(ros_context, source="log", log_path=str(tmp_path / "missing.log"))
+    with pytest.raises(ValueError, match="'source'"):
+        _bridge(ros_context, source="vcan")
+    bad = tmp_path / "bad.dbc"
+    bad.write_text("this is not a DBC")
+    with pytest.raises(ValueError, match="dbc_path"):
+        _bridge(ros_context, source="virtual", channels=["x"], dbc_path=str(bad))
