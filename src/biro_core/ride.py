@@ -158,9 +158,8 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
         if climb < 2.0:
             notes.append(f"the ride is nearly flat ({climb:.1f} m of climb and descent): grade is hard to judge")
             available.discard("slope")
-    heading = col("heading_deg")
+    heading = _circular_fill(cols["heading_deg"]) if tel.has("heading_deg") else None
     if heading is not None:
-        heading = np.radians(np.mod(heading, 360.0))
         available.add("heading")
     else:
         lat, lon = col("lat_deg"), col("lon_deg")
@@ -221,6 +220,18 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
         notes=notes,
         slope_source=slope_source,
     )
+
+
+def _circular_fill(heading_deg: np.ndarray) -> np.ndarray | None:
+    """Heading in rad with gaps filled through the unit circle (355° → 5° passes north, not south)."""
+    h = np.asarray(heading_deg, dtype=float)
+    idx = np.flatnonzero(np.isfinite(h))
+    if idx.size == 0:
+        return None
+    rad = np.radians(h[idx])
+    x = np.interp(np.arange(h.size), idx, np.cos(rad))
+    y = np.interp(np.arange(h.size), idx, np.sin(rad))
+    return np.mod(np.arctan2(y, x), 2 * math.pi)
 
 
 def _slope_along(distance: np.ndarray, height: np.ndarray, window_m: float) -> np.ndarray:

@@ -47,17 +47,20 @@ def build_model(profile_name: str, drops: list[str], adds: list[str]) -> tuple[M
     return model, additions
 
 
-def run(args: argparse.Namespace) -> int:
+def diagnose_file(path, drops=(), adds=(), profile: str | None = None):
+    """Load RIDE, build the model (profile's default − drops + adds) and diagnose: (Diagnosis, Telemetry)."""
     from biro_core.diagnose import diagnose
 
-    # validate the effects before reading a large ride
-    for text in args.drop + args.add:
+    for text in list(drops) + list(adds):  # validate the effects before reading a large ride
         parse_effect_spec(text)
-    tel = load_ride(args.ride)
-    profile_name = args.profile or tel.vehicle or "biro"
-    model, additions = build_model(profile_name, args.drop, args.add)
+    tel = load_ride(path)
+    model, additions = build_model(profile or tel.vehicle or "biro", list(drops), list(adds))
     ride = prepare_ride(tel, model.profile)
-    result = diagnose(ride, model, additions)
+    return diagnose(ride, model, additions), tel
+
+
+def run(args: argparse.Namespace) -> int:
+    result, tel = diagnose_file(args.ride, args.drop, args.add, args.profile)
     data = result.to_json()
     if args.json:
         Path(args.json).write_text(json.dumps(data, indent=2, allow_nan=False), encoding="utf-8")

@@ -59,42 +59,61 @@ def build_virtual_car(profile: str, effects: list[str], drops: list[str]) -> Mod
     return model
 
 
-def run(args: argparse.Namespace) -> int:
-    if not 0.0 <= args.soc0 <= 100.0:
-        raise BiroInputError(f"--soc0 {args.soc0:g} is outside 0..100 %")
-    if args.crew_mass is not None and not 0.0 <= args.crew_mass <= 1000.0:
-        raise BiroInputError(f"--crew-mass {args.crew_mass:g} kg is outside 0..1000")
-    if not 0.005 <= args.dt <= 1.0:
-        raise BiroInputError(f"--dt {args.dt:g} s is outside 0.005..1")
-    model = build_virtual_car(args.profile, args.effect, args.drop)
-    cycle = load_cycle(args.cycle)
-    sim = simulate(
-        model, cycle, crew_mass_kg=args.crew_mass, soc0=args.soc0 / 100.0, dt=args.dt, ambient_temp_c=args.ambient_temp
-    )
+def simulated_ride(
+    cycle_spec: str,
+    effects: list[str] = (),
+    drops: list[str] = (),
+    profile: str = "biro",
+    crew_mass_kg: float | None = None,
+    soc0_pct: float = 80.0,
+    ambient_temp_c: float = 15.0,
+    noise: bool = True,
+    seed: int = 0,
+    dt: float = 0.1,
+):
+    """One simulated ride as the car would log it: (Telemetry, SimResult, virtual car)."""
+    if not 0.0 <= soc0_pct <= 100.0:
+        raise BiroInputError(f"--soc0 {soc0_pct:g} is outside 0..100 %")
+    if crew_mass_kg is not None and not 0.0 <= crew_mass_kg <= 1000.0:
+        raise BiroInputError(f"--crew-mass {crew_mass_kg:g} kg is outside 0..1000")
+    if not 0.005 <= dt <= 1.0:
+        raise BiroInputError(f"--dt {dt:g} s is outside 0.005..1")
+    model = build_virtual_car(profile, list(effects), list(drops))
+    cycle = load_cycle(cycle_spec)
+    sim = simulate(model, cycle, crew_mass_kg=crew_mass_kg, soc0=soc0_pct / 100.0, dt=dt, ambient_temp_c=ambient_temp_c)
     columns = telemetry_columns(sim)
-    if args.noise == "default":
+    if noise:
         from biro_core.sensors import apply_sensor_noise
 
-        columns = apply_sensor_noise(columns, np.random.default_rng(args.seed))
+        columns = apply_sensor_noise(columns, np.random.default_rng(seed))
     meta = {
         "vehicle": model.profile.name,
         "crew_mass_kg": f"{sim.crew_mass_kg:g}",
-        "ride_id": f"sim-{cycle.name}-seed{args.seed}",
+        "ride_id": f"sim-{cycle.name}-seed{seed}",
         "start_utc": datetime(2026, 1, 1, tzinfo=UTC).isoformat(),
         "source": "biro simulate",
-        "noise": args.noise,
+        "noise": "default" if noise else "none",
     }
-    write_telemetry(args.csv, telemetry_from_columns(columns, meta))
+    return telemetry_from_columns(columns, meta), sim, model
+
+
+def run(args: argparse.Namespace) -> int:
+    tel, sim, model = simulated_ride(
+        args.cycle, args.effect, args.drop, args.profile, args.crew_mass, args.soc0, args.ambient_temp,
+        args.noise == "default", args.seed, args.dt,
+    )
+    write_telemetry(args.csv, tel)
     if args.can:
         from biro_can_bridge.codec import write_ride_log
 
-        ride = dict(columns)
+        ride = dict(tel.columns)
         ride["wheel_torque_nm"] = np.asarray(sim.evaluation.point.motor_force) * model.wheel_radius
-        write_ride_log(args.can, ride, meta)
+        write_ride_log(args.can, ride, tel.meta)
+    cycle_name = tel.meta["ride_id"].split("-seed")[0].removeprefix("sim-")
     track = sim.tracking()
     ev = sim.evaluation
     print(
-        f"{cycle.name}: {sim.t_s[-1]:.0f} s, {sim.distance[-1] / 1000:.2f} km, battery energy "
+        f"{cycle_name}: {sim.t_s[-1]:.0f} s, {sim.distance[-1] / 1000:.2f} km, battery energy "
         f"{ev.battery_energy_j / 3.6e6 * 1000:.1f} Wh, SOC {100 * ev.soc[0]:.1f} → {100 * ev.soc[-1]:.1f} %, "
         f"speed RMSE {track['rmse_mps'] * 3.6:.2f} km/h where the car keeps up"
     )
