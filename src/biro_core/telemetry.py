@@ -10,6 +10,7 @@ discharges**; `speed_mps` >= 0 along the direction of travel; `heading_deg` 0 = 
 
 from __future__ import annotations
 
+import bisect
 import gzip
 import io
 import math
@@ -425,23 +426,57 @@ def _validate(
 
     t = columns.get("t_s")
     if t is not None and n:
+        # Keep the longest non-decreasing run of time stamps, so that a clock glitch (a few
+        # rows far ahead) costs those rows only, not every row after them; the rest are
+        # reported. Plain files (already in order) skip the search.
         good = np.flatnonzero(~bad)
         tg = t[good]
-        if tg.size > 1:
-            prev_max = np.maximum.accumulate(tg)[:-1]
-            back = np.zeros(tg.size, dtype=bool)
-            back[1:] = tg[1:] < prev_max
-            for k in np.flatnonzero(back):
-                issues.append(
-                    RowIssue(
-                        int(lines[good[k]]),
-                        "t_s",
-                        _fmt_value(tg[k]),
-                        f"time goes backwards (earlier than {prev_max[k - 1]:.6g} s on a previous row)",
-                    )
-                )
-            bad[good[back]] = True
+        if tg.size > 1 and np.any(np.diff(tg) < 0):
+            keep = _longest_nondecreasing(tg)
+            kept_t = np.where(keep, tg, -np.inf)
+            prev_max = np.maximum.accumulate(kept_t)
+            for k in np.flatnonzero(~keep):
+                before = prev_max[k - 1] if k > 0 else -np.inf
+                if tg[k] < before:
+                    reason = f"time goes backwards (earlier than {before:.6g} s on a previous row)"
+                else:
+                    reason = "time jumps ahead of the rows after it (clock glitch)"
+                issues.append(RowIssue(int(lines[good[k]]), "t_s", _fmt_value(tg[k]), reason))
+            bad[good[~keep]] = True
     return issues, bad
+
+
+def _longest_nondecreasing(t: np.ndarray) -> np.ndarray:
+    """Mask of a longest non-decreasing subsequence; O(n log n).
+
+    Longest = fewest rows dropped. Among equally long ones, the earliest rows are kept, so a
+    late row that goes backwards is the one reported (as the contract reads), while a glitch
+    that runs ahead of thousands of good rows is what gets dropped.
+    """
+    n = t.size
+    # length of the longest non-decreasing run *starting* at i: patience sorting on the
+    # reversed, negated sequence gives the longest run *ending* at each reversed position
+    r = (-t[::-1]).tolist()
+    tails: list[float] = []
+    start_len = np.empty(n, dtype=np.int64)
+    for i, x in enumerate(r):
+        j = bisect.bisect_right(tails, x)
+        if j == len(tails):
+            tails.append(x)
+        else:
+            tails[j] = x
+        start_len[n - 1 - i] = j + 1
+    keep = np.zeros(n, dtype=bool)
+    need = len(tails)
+    last = -math.inf
+    for i in range(n):
+        if need == 0:
+            break
+        if start_len[i] == need and t[i] >= last:
+            keep[i] = True
+            last = t[i]
+            need -= 1
+    return keep
 
 
 def _fmt_value(v: float) -> str:

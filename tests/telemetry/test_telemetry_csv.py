@@ -195,3 +195,21 @@ def test_hour_at_10hz_round_trip(tmp_path: Path) -> None:
     tel = read_telemetry(p)
     assert len(tel) == n and tel.issues == []
     assert tel.duration_s == pytest.approx(3599.9)
+
+
+def test_clock_glitch_costs_only_the_glitched_rows() -> None:
+    n = 2000
+    t = np.arange(n) * 0.1
+    t[100] = 1.0e6  # one time stamp far ahead
+    t[500:502] = [9.0e5, 9.5e5]  # two in a row
+    body = "\n".join(f"{x:.3f},1.000,48.00,1.00" for x in t)
+    tel = parse_telemetry("t_s,speed_mps,battery_voltage_v,battery_current_a\n" + body + "\n", "glitch")
+    assert len(tel) == n - 3
+    assert [i.line for i in tel.issues] == [102, 502, 503]
+    assert all("ahead" in i.reason for i in tel.issues)
+    # a clock reset late in the ride: the rows before it stay, those after are reported
+    t2 = np.concatenate([np.arange(50.0), np.arange(5.0)])
+    body2 = "\n".join(f"{x:.3f},1.000,48.00,1.00" for x in t2)
+    tel2 = parse_telemetry("t_s,speed_mps,battery_voltage_v,battery_current_a\n" + body2 + "\n", "reset")
+    np.testing.assert_array_equal(tel2.column("t_s"), np.arange(50.0))
+    assert len(tel2.issues) == 5 and all("backwards" in i.reason for i in tel2.issues)
