@@ -77,6 +77,8 @@ class GraphConfig:
     drain_s: float = 1.0
     sigint_timeout_s: float = 5.0
     sigterm_timeout_s: float = 3.0
+    startup_timeout_s: float = 30.0
+    replay_start_delay_s: float = 3.0
     source: Path | None = None
 
 
@@ -176,6 +178,8 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         drain_s=_num(shutdown, "drain_s", 1.0, f"{path}: shutdown"),
         sigint_timeout_s=_num(shutdown, "sigint_timeout_s", 5.0, f"{path}: shutdown"),
         sigterm_timeout_s=_num(shutdown, "sigterm_timeout_s", 3.0, f"{path}: shutdown"),
+        startup_timeout_s=_num(restart, "startup_timeout_s", 30.0, f"{path}: restart"),
+        replay_start_delay_s=_num(restart, "replay_start_delay_s", 3.0, f"{path}: restart"),
         source=path,
     )
 
@@ -255,11 +259,12 @@ def plan(
             if mode == "bag":
                 continue
             if mode == "log":
-                s.overrides.update(source="log", log_path=str(replay_path), rate=float(rate))
+                s.overrides.update(source="log", log_path=str(replay_path), rate=float(rate),
+                                   start_delay_s=config.replay_start_delay_s)
         elif s.role == "bag_source":
             if mode != "bag":
                 continue
-            s.overrides.update(bag_path=str(replay_path), rate=float(rate))
+            s.overrides.update(bag_path=str(replay_path), rate=float(rate), start_delay_s=config.replay_start_delay_s)
             s.required = True
         if mode == "bag":
             s.overrides["use_sim_time"] = s.role != "bag_source"
@@ -336,7 +341,23 @@ class Supervisor:
         c.next_start = None
 
     def start(self) -> None:
+        """Start every node; replay sources last, once the others are in the ROS graph (bounded
+        by `startup_timeout_s`), so the start of a replay is not lost to slow-starting nodes."""
+        sources = [c for c in self.children if c.spec.role in ("can_source", "bag_source")]
         for c in self.children:
+            if c not in sources:
+                self._spawn(c)
+                self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module}")
+        others = [c.spec.name for c in self.children if c not in sources]
+        if sources and others and self.diag is not None:
+            t0 = time.monotonic()
+            missing = self.diag.wait_for_nodes(others, self.config.startup_timeout_s,
+                                               alive=lambda: all(c.proc.poll() is None for c in self.children
+                                                                 if c.proc is not None))
+            if missing:
+                self.report(f"{', '.join(missing)} not up after {time.monotonic() - t0:.1f} s; starting the "
+                            "replay anyway", 1)
+        for c in sources:
             self._spawn(c)
             self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module}")
 
@@ -475,6 +496,17 @@ class LaunchDiagnostics:
         if event:
             sts.append(status("biro_launch", level, event))
         self._pub.publish(array(self._node.get_clock().now().to_msg(), *sts))
+
+    def wait_for_nodes(self, names: Sequence[str], timeout_s: float, alive: Callable[[], bool]) -> list[str]:
+        """Wait until all `names` are in the ROS graph; return those still missing at the timeout
+        (or as soon as a child died: the supervisor handles that)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            have = {n for n, _ns in self._node.get_node_names_and_namespaces()}
+            missing = [n for n in names if n not in have]
+            if not missing or time.monotonic() > deadline or not alive():
+                return missing
+            time.sleep(0.1)
 
     def event(self, text: str, level: int, children: Sequence[Child]) -> None:
         self._publish(children, text, level)

@@ -3,7 +3,13 @@
 rclpy's default signal handling fails about one SIGINT in four when several nodes start together
 (`RCLError: context is invalid`, see ros2-from-pip.md). Here the process owns SIGINT/SIGTERM: a
 handler only sets a flag, the loop spins with a short timeout, and the node is destroyed before
-the context is shut down. Used by every `biro_*/node.py`:
+the context is shut down.
+
+The executor is rclpy's EventsExecutor (rclpy.experimental): measured here with 13
+subscriptions, SingleThreadedExecutor.spin_once costs ~640 us per message and cannot keep up with
+a 20x replay (~2700 msg/s); the EventsExecutor takes ~5 us. Set BIRO_EXECUTOR=single to fall back.
+
+Used by every `biro_*/node.py`:
 
     def main(argv: list[str] | None = None) -> int:
         return run_node(MyNode, argv)
@@ -44,7 +50,7 @@ def run_node(
     """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     argv = list(sys.argv if args is None else args)
@@ -64,7 +70,7 @@ def run_node(
     code = 0
     try:
         node = node_factory(context=ctx) if _takes_context(node_factory) else node_factory()
-        executor = SingleThreadedExecutor(context=ctx)
+        executor = make_executor(ctx)
         executor.add_node(node)
         errors = 0
         while not stop.is_set() and not getattr(node, "finished", False) and ctx.ok():
@@ -100,6 +106,22 @@ def run_node(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
+
+
+def make_executor(context: Any) -> Any:
+    """EventsExecutor unless BIRO_EXECUTOR=single (or it is unavailable in this rclpy)."""
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    if os.environ.get("BIRO_EXECUTOR", "events") != "single":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor(context=context)
+        except (ImportError, AttributeError):
+            pass
+    return SingleThreadedExecutor(context=context)
 
 
 def _takes_context(factory: Callable[..., Any]) -> bool:

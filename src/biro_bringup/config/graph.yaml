@@ -14,6 +14,8 @@ restart:                              # for required nodes that die
   window_s: 60
   backoff_s: 1.0                      # doubled after each restart, capped at backoff_max_s
   backoff_max_s: 10.0
+  startup_timeout_s: 30.0             # replay: wait this long for the nodes before starting the source
+  replay_start_delay_s: 3.0           # replay: the source then waits this long (DDS endpoint matching)
 
 shutdown:
   drain_s: 1.0                        # after the replay source ends: let the others flush
@@ -23,7 +25,7 @@ shutdown:
 nodes:
   - name: can_bridge
     module: biro_can_bridge.node
-    params: can_bridge.yaml
+    params: ../../biro_can_bridge/config/can_bridge.yaml   # the CAN engineer's documented file
     required: true
     role: can_source                  # started with source=log at --rate when --replay LOG
   - name: elevation
