@@ -244,12 +244,17 @@ class MotorLosses(Effect):
 
 class DriveEfficiency(Effect):
     name = "drive_efficiency"
-    summary = "constant drive-train efficiency: P_el = P_mech/η_drive driving, P_mech·η_regen recuperating"
+    summary = ("constant drive-train efficiency: P_el = P_mech/η_drive driving, P_mech·η_regen recuperating, "
+               "plus the idle power of the drive system and 12 V network")
     params = (
         Param("eta_drive", "-", 0.85, 0.3, 1.0, "battery-to-wheel efficiency while driving"),
         Param("eta_regen", "-", 0.75, 0.0, 1.0, "wheel-to-battery efficiency while recuperating"),
+        Param("idle_power_w", "W", 0.0, 0.0, 3000.0, "drive system and 12 V network while the car is on"),
     )
     has_drive_loss = True
+
+    def aux_power_w(self, p, st, ops):
+        return p["idle_power_w"]
 
     def drive_loss_w(self, p, omega, torque, p_mech, ops):
         return ops.where(
