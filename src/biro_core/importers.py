@@ -15,7 +15,6 @@ Rows with unparsable or impossible values are reported (file line, column, value
 
 from __future__ import annotations
 
-import gzip
 import math
 import re
 from collections.abc import Callable, Sequence
@@ -26,7 +25,16 @@ from pathlib import Path
 import numpy as np
 
 from biro_core.errors import BiroInputError
-from biro_core.telemetry import KNOWN, LIMITS, REQUIRED, RowIssue, Telemetry, telemetry_from_columns
+from biro_core.telemetry import (
+    KNOWN,
+    LIMITS,
+    REQUIRED,
+    RowIssue,
+    Telemetry,
+    cut_partial_last_line,
+    gunzip_tolerant,
+    telemetry_from_columns,
+)
 
 KEPT = "; cell left empty, row kept"  # optional columns: a bad cell does not cost the row
 SPLICE_ACCEL_MPS2 = 10.0  # a real car does not change speed faster than this: a splice
@@ -125,14 +133,11 @@ def read_table(path: str | Path, delimiter: str | None = None, encoding: str | N
         raise BiroInputError(f"file not found: {path}") from None
     except OSError as exc:
         raise BiroInputError(f"cannot read {path}: {exc.strerror or exc}") from None
+    truncated = False
     if raw[:2] == b"\x1f\x8b":
-        try:
-            raw = gzip.decompress(raw)
-        except (OSError, EOFError) as exc:
-            # a truncated gzip: keep what decompresses, report the rest
-            raw = _partial_gunzip(raw)
-            if not raw:
-                raise BiroInputError(f"{path}: damaged gzip data ({exc})") from None
+        raw, truncated = gunzip_tolerant(raw)  # a cut file keeps its complete rows
+        if not raw:
+            raise BiroInputError(f"{path}: damaged gzip data, nothing could be decompressed")
     if encoding:
         text = raw.decode(encoding, errors="replace")
     else:
@@ -140,6 +145,9 @@ def read_table(path: str | Path, delimiter: str | None = None, encoding: str | N
             text = raw.decode("utf-8-sig")
         except UnicodeDecodeError:
             text = raw.decode("latin-1")
+    fragment = ""
+    if truncated:
+        text, fragment = cut_partial_last_line(text)
     lines = text.splitlines()
     header_i = next((i for i, s in enumerate(lines) if s.strip() and not s.startswith("#")), None)
     if header_i is None:
@@ -158,17 +166,11 @@ def read_table(path: str | Path, delimiter: str | None = None, encoding: str | N
         cells = s.split(delimiter)
         table.rows.append(cells)
         table.lines.append(i + 1)
+    if fragment:
+        table.issues.append(
+            RowIssue(len(lines) + 1, "*", fragment[:60], "incomplete last line of a truncated gzip file")
+        )
     return table
-
-
-def _partial_gunzip(raw: bytes) -> bytes:
-    import zlib
-
-    d = zlib.decompressobj(16 + zlib.MAX_WBITS)
-    try:
-        return d.decompress(raw)
-    except zlib.error:
-        return b""
 
 
 @dataclass
@@ -293,6 +295,7 @@ def build_telemetry(
 ) -> Telemetry:
     """Mapped columns -> validated Telemetry; row issues name the source column too."""
     columns, bad, issues, sources = apply_mapping(table, mapping)
+    issues = table.issues + issues
     missing = [c for c in REQUIRED if c not in columns]
     if missing:
         raise BiroInputError(
@@ -316,6 +319,9 @@ def build_telemetry(
         raise BiroInputError(f"{table.path}: no usable rows ({len(tel.issues)} reported){first}")
     if tel.issues:
         notes[:0] = _dropped_summary(tel)
+    emptied = sum(1 for i in tel.issues if i.reason.endswith(KEPT))
+    tel.meta["import_dropped_rows"] = str(len({i.line for i in tel.issues if not i.reason.endswith(KEPT)}))
+    tel.meta["import_emptied_cells"] = str(emptied)
     notes.extend(_splices(tel))
     dt = np.diff(tel.column("t_s"))
     if dt.size and float(np.median(dt)) > 1.0:

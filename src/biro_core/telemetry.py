@@ -11,12 +11,12 @@ discharges**; `speed_mps` >= 0 along the direction of travel; `heading_deg` 0 = 
 from __future__ import annotations
 
 import bisect
-import gzip
 import io
 import math
 import os
 import re
 import tempfile
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -187,29 +187,62 @@ def _short(value: str) -> str:
     return value if len(value) <= MAX_REPORTED_VALUE else value[: MAX_REPORTED_VALUE - 3] + "..."
 
 
-def _open_text(path: Path) -> str:
-    """The whole file as text; gzip by magic number; UTF-8 with a BOM tolerated, else latin-1."""
+def gunzip_tolerant(raw: bytes) -> tuple[bytes, bool]:
+    """Decompress gzip data; a truncated stream gives what decompresses and True.
+
+    A logger that lost power leaves a cut gzip file; its complete rows are still good data.
+    """
+    d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+    try:
+        out = d.decompress(raw)
+    except zlib.error:
+        return b"", True
+    return out, not d.eof
+
+
+def cut_partial_last_line(text: str) -> tuple[str, str]:
+    """Split off an incomplete last line (no newline after it): (complete text, the fragment)."""
+    if not text or text.endswith(("\n", "\r")):
+        return text, ""
+    k = max(text.rfind("\n"), text.rfind("\r"))
+    return text[: k + 1], text[k + 1 :]
+
+
+def _open_text(path: Path) -> tuple[str, str]:
+    """The file as text and, for a truncated gzip file, the cut-off last line (else '').
+
+    gzip is found by its magic number; UTF-8 (BOM tolerated), else latin-1.
+    """
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
         raise BiroInputError(f"telemetry file not found: {path}") from None
     except OSError as exc:
         raise BiroInputError(f"cannot read telemetry file {path}: {exc.strerror or exc}") from None
+    truncated = False
     if raw[:2] == b"\x1f\x8b":
-        try:
-            raw = gzip.decompress(raw)
-        except (OSError, EOFError) as exc:
-            raise BiroInputError(f"{path}: damaged gzip data ({exc})") from None
+        raw, truncated = gunzip_tolerant(raw)
+        if not raw:
+            raise BiroInputError(f"{path}: damaged gzip data, nothing could be decompressed")
     try:
-        return raw.decode("utf-8-sig")
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        return raw.decode("latin-1")
+        text = raw.decode("latin-1")
+    fragment = ""
+    if truncated:
+        text, fragment = cut_partial_last_line(text)
+    return text, fragment
 
 
 def read_telemetry(path: str | Path) -> Telemetry:
     """Read a telemetry CSV (contract §1); refuse it when unusable, report and skip bad rows."""
     path = Path(path)
-    return parse_telemetry(_open_text(path), source=str(path))
+    text, fragment = _open_text(path)
+    tel = parse_telemetry(text, source=str(path))
+    if fragment:
+        line = len(text.splitlines()) + 1
+        tel.issues.append(RowIssue(line, "*", _short(fragment), "incomplete last line of a truncated gzip file"))
+    return tel
 
 
 def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:

@@ -212,3 +212,17 @@ def test_cli_exit_2_on_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["import", str(tmp_path / "none.csv"), "--preset", "leafspy", "--csv", str(tmp_path / "o.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "none.csv" in err[0]
+
+
+def test_truncated_tum_gzip_and_import_counts_in_metadata(tmp_path: Path) -> None:
+    rows = [f"{k / 10:.1f};36;500;20;389;-50;80;0;1000;0.4;21.5" for k in range(3000)]
+    p = _tum_file(tmp_path, rows)
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    res = import_ride(p, "tum-bmw-i3")
+    tel = res.telemetry
+    assert 100 < len(tel) < 3000
+    np.testing.assert_allclose(tel.column("t_s"), np.arange(len(tel)) / 10)
+    np.testing.assert_allclose(tel.column("ambient_temp_c"), 21.5)  # no half-written last cell
+    assert [i.reason for i in tel.issues] in ([], ["incomplete last line of a truncated gzip file"])
+    assert tel.meta["import_dropped_rows"] == str(len(tel.issues)) and tel.meta["import_emptied_cells"] == "0"

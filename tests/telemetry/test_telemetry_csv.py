@@ -213,3 +213,21 @@ def test_clock_glitch_costs_only_the_glitched_rows() -> None:
     tel2 = parse_telemetry("t_s,speed_mps,battery_voltage_v,battery_current_a\n" + body2 + "\n", "reset")
     np.testing.assert_array_equal(tel2.column("t_s"), np.arange(50.0))
     assert len(tel2.issues) == 5 and all("backwards" in i.reason for i in tel2.issues)
+
+
+def test_truncated_gzip_keeps_complete_rows_and_reports_the_cut_line(tmp_path: Path) -> None:
+    body = "".join(f"{i * 0.1:.3f},1.250,48.00,{i % 7:.2f}\n" for i in range(5000))
+    data = gzip.compress(("t_s,speed_mps,battery_voltage_v,battery_current_a\n" + body).encode())
+    p = tmp_path / "cut.csv.gz"
+    p.write_bytes(data[: int(len(data) * 0.6)])  # the logger lost power
+    tel = read_telemetry(p)
+    assert 1000 < len(tel) < 5000
+    # every kept row is complete and exact
+    np.testing.assert_allclose(tel.column("t_s"), np.arange(len(tel)) * 0.1, atol=1e-9)
+    np.testing.assert_allclose(tel.column("battery_current_a"), np.arange(len(tel)) % 7)
+    assert len(tel.issues) <= 1 and all("truncated gzip" in i.reason for i in tel.issues)
+    if tel.issues:
+        assert tel.issues[0].line == len(tel) + 2
+    p.write_bytes(b"\x1f\x8b" + b"\x00" * 20)
+    with pytest.raises(BiroInputError, match="damaged gzip"):
+        read_telemetry(p)
