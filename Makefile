@@ -7,13 +7,13 @@ PYTHON ?= python3
 PIP_STAMP := $(VENV)/.biro-pip.stamp
 IFACE_STAMP := $(VENV)/.biro-interfaces.stamp
 IFACE_SRCS := $(wildcard src/biro_interfaces/msg/*.msg) src/biro_interfaces/CMakeLists.txt src/biro_interfaces/package.xml
-DEMO_LOG ?= bags/sample_ride.log
+DEMO_LOG ?= bags/sample_ride.log.gz
 DEMO_RATE ?= 10
 DEMO_OUT ?= out/demo
 
 export VENV PYTHON
 
-.PHONY: setup demo test lint bench clean distclean
+.PHONY: setup demo test lint bench clean distclean sample
 
 setup: $(IFACE_STAMP)
 
@@ -34,6 +34,11 @@ lint: setup
 
 demo: setup
 	$(PY) -m biro_bringup.demo --log $(DEMO_LOG) --rate $(DEMO_RATE) --out $(DEMO_OUT)
+
+# Regenerate the bundled sample ride (the simulated paper route as a candump log, deterministic).
+sample: setup
+	$(VENV)/bin/biro simulate --cycle paper-route --seed 0 --csv out/sample_ride.csv --can out/sample_ride.log
+	gzip -9 -n -c out/sample_ride.log > bags/sample_ride.log.gz
 
 bench: setup
 	$(PY) bench/bench_graph.py

@@ -362,6 +362,9 @@ def read_messages(bag: Path | str, topics: Iterable[str] | None = None):
     bag = Path(bag)
     paths = [bag]
     with AnyReader(paths, default_typestore=typestore()) as reader:
-        conns = [c for c in reader.connections if topics is None or c.topic in set(topics)]
+        wanted = None if topics is None else set(topics)
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        if not conns:  # (AnyReader reads every connection when given none)
+            return
         for conn, t_ns, raw in reader.messages(connections=conns):
             yield conn.topic, conn.msgtype, t_ns, reader.deserialize(raw, conn.msgtype)
