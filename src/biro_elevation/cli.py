@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -33,12 +34,8 @@ def add_elevation_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="folder of elevation tiles (optional: the fusion uses whatever the ride and the folder offer)",
     )
-    parser.add_argument(
-        "--csv", required=True, metavar="OUT.csv", help="RIDE with altitude_m, slope, slope_std added"
-    )
-    parser.add_argument(
-        "--plot", metavar="OUT.png", help="altitude of every source and of the fusion (Fig. 9)"
-    )
+    parser.add_argument("--csv", required=True, metavar="OUT.csv", help="RIDE with altitude_m, slope, slope_std added")
+    parser.add_argument("--plot", metavar="OUT.png", help="altitude of every source and of the fusion (Fig. 9)")
     parser.add_argument(
         "--online",
         action="store_true",
@@ -50,15 +47,17 @@ def run_elevation(args: argparse.Namespace) -> int:
     """Fuse the ride's elevation sources, write OUT.csv, report warnings on stderr."""
     import numpy as np
 
+    from biro_core.telemetry import read_telemetry, write_telemetry
     from biro_elevation.dem import DemSource
     from biro_elevation.fusion import fuse_ride
-    from biro_elevation.ridefile import read_ride, write_ride
 
     ride = Path(args.ride)
     if not ride.is_file():
         raise BiroInputError(f"{ride}: no such file")
     dem = DemSource(args.dem) if args.dem else None
-    tel = read_ride(ride)
+    tel = read_telemetry(ride)
+    for issue in tel.issues[:20]:
+        print(f"biro elevation: {ride}: skipped {issue}", file=sys.stderr)
     cols = tel.columns
     if "t_s" not in cols or len(cols["t_s"]) == 0:
         raise BiroInputError(f"{ride}: no usable rows with t_s")
@@ -67,14 +66,13 @@ def run_elevation(args: argparse.Namespace) -> int:
         print(f"biro elevation: warning: {w}", file=sys.stderr)
     if not res.sources:
         raise BiroInputError(
-            f"{ride}: no elevation source usable (pressure_pa, lat_deg/lon_deg with --dem, "
-            "gnss_alt_m, elevation_m)"
+            f"{ride}: no elevation source usable (pressure_pa, lat_deg/lon_deg with --dem, gnss_alt_m, elevation_m)"
         )
     out = dict(cols)
     out["altitude_m"] = np.asarray(res.altitude_m, float)
     out["slope"] = np.asarray(res.slope, float)
     out["slope_std"] = np.asarray(res.slope_std, float)
-    write_ride(Path(args.csv), tel, out)
+    write_telemetry(Path(args.csv), dataclasses.replace(tel, columns=out))
     if args.plot:
         from biro_elevation.plot import plot_profiles
 
