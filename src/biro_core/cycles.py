@@ -25,6 +25,8 @@ from biro_core.errors import BiroInputError
 from biro_core.route import (
     PAPER_EVENTS,
     PAPER_LENGTH_M,
+    PAPER_START_LAT,
+    PAPER_START_LON,
     PAPER_TURNS,
     PAPER_UTURN_M,
     Route,
@@ -321,7 +323,8 @@ def _interp_nan(x_new: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def _route_from_profile(t: np.ndarray, v: np.ndarray, values: np.ndarray, *, is_grade: bool, name: str) -> Route:
-    """A straight road heading north whose elevation follows the cycle's profile.
+    """A straight road heading north from the paper route's start whose elevation follows the
+    cycle's profile (the same place the simulator puts a flat cycle).
 
     The profile is given per time sample; it becomes a function of distance along the target
     trace. Samples at standstill add no distance and are merged (their mean is used).
@@ -338,7 +341,7 @@ def _route_from_profile(t: np.ndarray, v: np.ndarray, values: np.ndarray, *, is_
         du = np.array([0.0, 1.0])
         zu = np.array([zu[0], zu[0]])
     heading = np.zeros(du.size)
-    lat = lon = np.full(du.size, np.nan)
+    lat, lon = latlon_from_track(du, heading, PAPER_START_LAT, PAPER_START_LON)
     return Route(du, zu, heading, lat, lon, name=name)
 
 
