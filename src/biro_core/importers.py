@@ -155,7 +155,7 @@ def read_table(path: str | Path, delimiter: str | None = None, encoding: str | N
     header = lines[header_i]
     if delimiter is None:
         delimiter = max((";", ",", "\t"), key=header.count)
-    names = [n.strip() for n in header.split(delimiter)]
+    names = [n.strip().strip('"').strip() for n in header.split(delimiter)]
     while names and names[-1] == "":
         names.pop()  # a trailing delimiter in the header
     table = RawTable(path, names, [], [])
@@ -201,7 +201,7 @@ def parse_map(entries: Sequence[str]) -> list[tuple[str, str]]:
 def _convert(table: RawTable, j: int, alias: Alias) -> tuple[np.ndarray, list[tuple[int, str, str]]]:
     """One source column to SI floats; returns values (NaN = empty/bad) and the bad cells."""
     n = len(table.rows)
-    cells = [r[j].strip() if j < len(r) else "" for r in table.rows]
+    cells = [r[j].strip().strip('"').strip() if j < len(r) else "" for r in table.rows]
     bad: list[tuple[int, str, str]] = []
     if alias.parser is None:
         try:

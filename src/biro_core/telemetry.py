@@ -271,7 +271,7 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
     if "crew_mass_kg" in meta:
         _crew_mass(meta["crew_mass_kg"], source)
 
-    names = [c.strip() for c in lines[header_idx].split(",")]
+    names = [c.strip().strip('"').strip() for c in lines[header_idx].split(",")]
     seen: set[str] = set()
     for name in names:
         if not name:
@@ -316,7 +316,9 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
         lines_arr = np.asarray(kept_lines, dtype=np.int64)
         n = len(rows)
         if n:
-            cols_raw = [np.asarray([c.strip() for c in col], dtype=str) for col in zip(*rows, strict=True)]
+            cols_raw = [
+                np.asarray([c.strip().strip('"') for c in col], dtype=str) for col in zip(*rows, strict=True)
+            ]
         else:
             cols_raw = [np.empty(0, dtype=str) for _ in names]
 

@@ -231,3 +231,11 @@ def test_truncated_gzip_keeps_complete_rows_and_reports_the_cut_line(tmp_path: P
     p.write_bytes(b"\x1f\x8b" + b"\x00" * 20)
     with pytest.raises(BiroInputError, match="damaged gzip"):
         read_telemetry(p)
+
+
+def test_quoted_header_and_cells_from_a_spreadsheet() -> None:
+    text = '"t_s","speed_mps","battery_voltage_v","battery_current_a","note"\n0,"1.5",48,1,"ok"\n1,2,48,"-3",x\n'
+    tel = parse_telemetry(text, "quoted")
+    np.testing.assert_allclose(tel.column("speed_mps"), [1.5, 2.0])
+    np.testing.assert_allclose(tel.column("battery_current_a"), [1.0, -3.0])
+    assert tel.extra_text["note"] == ["ok", "x"] and tel.issues == []
