@@ -114,6 +114,7 @@ class RawTable:
     rows: list[list[str]]
     lines: list[int]
     issues: list[RowIssue] = field(default_factory=list)
+    delimiter: str = ","
 
     def index(self, name: str) -> int:
         try:
@@ -158,7 +159,7 @@ def read_table(path: str | Path, delimiter: str | None = None, encoding: str | N
     names = [n.strip().strip('"').strip() for n in header.split(delimiter)]
     while names and names[-1] == "":
         names.pop()  # a trailing delimiter in the header
-    table = RawTable(path, names, [], [])
+    table = RawTable(path, names, [], [], delimiter=delimiter)
     for i in range(header_i + 1, len(lines)):
         s = lines[i]
         if not s.strip():
@@ -278,11 +279,16 @@ def apply_mapping(
             sources[col] = src
         if dest.startswith("epoch"):
             sources["_epoch"] = col
-    # a row shorter than the mapped columns need is a truncated or garbled line
-    need = 1 + max(table.index(s) for s, _d in mapping)
+    # a row with fewer fields than the header is a truncated or garbled line (its last cell may
+    # be cut short), one with more non-empty fields is two lines run together: both are dropped
+    width = len(table.names)
     for k, r in enumerate(table.rows):
-        if len(r) < need and not bad[k]:
-            issues.append(RowIssue(lines[k], "*", table.path.name, f"expected >= {need} fields, found {len(r)}"))
+        if bad[k] or len(r) == width:
+            continue
+        if len(r) < width or any(c.strip() for c in r[width:]):
+            text = table.delimiter.join(r)
+            text = text if len(text) <= 60 else text[:57] + "..."
+            issues.append(RowIssue(lines[k], "*", text, f"expected {width} fields as in the header, found {len(r)}"))
             bad[k] = True
     return columns, bad, issues, sources
 
