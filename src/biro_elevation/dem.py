@@ -292,11 +292,7 @@ class DemSource:
             low = p.name.lower()
             if not p.is_file():
                 continue
-            if (
-                low.endswith(".hgt")
-                or low.endswith(".hgt.zip")
-                or (low.endswith(".zip") and _hgt_origin(low))
-            ):
+            if low.endswith(".hgt") or low.endswith(".hgt.zip") or (low.endswith(".zip") and _hgt_origin(low)):
                 origin = _hgt_origin(p.name)
                 if origin is None:
                     self.issues.append(f"{p}: .hgt name without tile corner, ignored")
@@ -406,12 +402,7 @@ class DemSource:
                 co = tile.lon_left + clon * tile.dlon
                 # Inner corners come from this tile, outer ones from whichever tile holds them.
                 eps = 1e-9
-                inside = (
-                    (cl >= e.south - eps)
-                    & (cl <= e.north + eps)
-                    & (co >= e.west - eps)
-                    & (co <= e.east + eps)
-                )
+                inside = (cl >= e.south - eps) & (cl <= e.north + eps) & (co >= e.west - eps) & (co <= e.east + eps)
                 vals = np.full(4, np.nan)
                 if inside.any():
                     vals[inside] = tile.bilinear(cl[inside], co[inside])
@@ -444,9 +435,7 @@ class DemSource:
             raise DemTileError(bad[-1] if bad else f"tile for ({lat}, {lon}) unreadable")
         if r[0] == VOID:
             raise BiroInputError(f"({lat}, {lon}): void in the DEM tile, no valid posts near enough to fill")
-        raise BiroInputError(
-            f"({lat}, {lon}) lies outside every tile in {self.folder} ({len(self.entries)} tiles)"
-        )
+        raise BiroInputError(f"({lat}, {lon}) lies outside every tile in {self.folder} ({len(self.entries)} tiles)")
 
     def __repr__(self) -> str:
         return f"DemSource({str(self.folder)!r}, {len(self.entries)} tiles)"

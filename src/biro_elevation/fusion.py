@@ -210,6 +210,27 @@ class ElevationFilter:
 
 
 # ------------------------------------------------------------------------------------ offline
+def dem_sigma(dem: DemSource, lat: np.ndarray, lon: np.ndarray, pdop: np.ndarray, cfg: FusionConfig) -> np.ndarray:
+    """1σ (m) of the DEM height at GNSS positions: post error ⊕ terrain gradient × position error.
+
+    On a hillside a few metres of horizontal GNSS error move the DEM sample up or down the slope;
+    on the flat they do not matter. Position error = `dem_pos_sigma_per_pdop_m`·pDOP (pDOP 5 when
+    unknown).
+    """
+    step = cfg.dem_gradient_step_m
+    dlat = step / S.EARTH_R * 180 / math.pi
+    lat = np.atleast_1d(np.asarray(lat, float))
+    lon = np.atleast_1d(np.asarray(lon, float))
+    dlon = dlat / max(math.cos(math.radians(float(np.nanmean(lat)))), 0.1)
+    gy = (dem.lookup(lat + dlat, lon) - dem.lookup(lat - dlat, lon)) / (2 * step)
+    gx = (dem.lookup(lat, lon + dlon) - dem.lookup(lat, lon - dlon)) / (2 * step)
+    grad = np.hypot(np.nan_to_num(gx), np.nan_to_num(gy))
+    pd = np.atleast_1d(np.asarray(pdop, float))
+    pd = np.where(np.isfinite(pd), pd, 5.0)
+    s_pos = cfg.dem_pos_sigma_per_pdop_m * np.maximum(pd, 1.0)
+    return np.sqrt(cfg.sigma_dem_m**2 + (s_pos * grad) ** 2)
+
+
 def travelled_distance(t_s: np.ndarray, speed: np.ndarray | None, cfg: FusionConfig, warnings: list[str]) -> np.ndarray:
     """Cumulative distance (m) from wheel speed, trapezoid; standstill and clock jumps handled."""
     n = len(t_s)
@@ -337,18 +358,9 @@ def fuse_ride(
                 f"{', '.join(tiles[:6])}) from t={t[idx[0]]:.1f} s"
             )
         warnings.extend(f"DEM: {m}" for m in dem.issues)
-        # noise grows with the terrain gradient times the horizontal position error
-        step = cfg.dem_gradient_step_m
-        dlat = step / S.EARTH_R * 180 / math.pi
-        dlon = dlat / max(math.cos(math.radians(float(np.nanmean(la)))), 0.1)
-        gy = (dem.lookup(la + dlat, lo) - dem.lookup(la - dlat, lo)) / (2 * step)
-        gx = (dem.lookup(la, lo + dlon) - dem.lookup(la, lo - dlon)) / (2 * step)
-        grad = np.hypot(np.nan_to_num(gx), np.nan_to_num(gy))
-        pd = pdop[track_ok] if pdop is not None else np.full(la.shape, 5.0)
-        pd = np.where(np.isfinite(pd), pd, 5.0)
-        s_pos = cfg.dem_pos_sigma_per_pdop_m * np.maximum(pd, 1.0)
+        pd = pdop[track_ok] if pdop is not None else np.full(la.shape, np.nan)
         sd = np.full(n, np.inf)
-        sd[track_ok] = np.sqrt(cfg.sigma_dem_m**2 + (s_pos * grad) ** 2)
+        sd[track_ok] = dem_sigma(dem, la, lo, pd, cfg)
         zs[SRC_DEM], sig[SRC_DEM] = z, sd
         meas["dem"] = z
     elif dem is not None:

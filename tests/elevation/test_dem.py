@@ -75,9 +75,7 @@ def test_one_arcsecond_zipped(tmp_path):
 
 def test_voids_filled_small_reported_large(tmp_path):
     n = 1201
-    write_hgt(
-        tmp_path, 49, 11, voids=[(slice(100, 103), slice(200, 203)), (slice(600, 700), slice(600, 700))]
-    )
+    write_hgt(tmp_path, 49, 11, voids=[(slice(100, 103), slice(200, 203)), (slice(600, 700), slice(600, 700))])
     d = D.DemSource(tmp_path, fill_radius=4)
     s = 1 / (n - 1)
     lat_small, lon_small = 50 - 101.5 * s, 11 + 201.5 * s
