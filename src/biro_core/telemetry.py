@@ -289,7 +289,6 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
     # Data rows. Fast path: purely numeric text goes through numpy's C parser in one call;
     # anything else (letters, ragged rows) takes the per-column path that pinpoints each cell.
     issues: list[RowIssue] = []
-    ncol = len(names)
     data: list[str] = []
     line_no: list[int] = []
     for i in range(header_idx + 1, len(lines)):
@@ -298,56 +297,7 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
             continue
         data.append(line)
         line_no.append(i + 1)
-    grid = _fast_grid(data, ncol)
-    if grid is not None:
-        lines_arr = np.asarray(line_no, dtype=np.int64)
-        n = grid.shape[0]
-        cols_raw: list[np.ndarray] | None = None
-    else:
-        rows: list[list[str]] = []
-        kept_lines: list[int] = []
-        for line, ln in zip(data, line_no, strict=True):
-            cells = line.split(",")
-            if len(cells) != ncol:
-                issues.append(RowIssue(ln, "*", _short(line), f"expected {ncol} fields, found {len(cells)}"))
-                continue
-            rows.append(cells)
-            kept_lines.append(ln)
-        lines_arr = np.asarray(kept_lines, dtype=np.int64)
-        n = len(rows)
-        if n:
-            cols_raw = [
-                np.asarray([c.strip().strip('"') for c in col], dtype=str) for col in zip(*rows, strict=True)
-            ]
-        else:
-            cols_raw = [np.empty(0, dtype=str) for _ in names]
-
-    columns: dict[str, np.ndarray] = {}
-    extra_text: dict[str, list[str]] = {}
-    extra_columns: list[str] = []
-    bad = np.zeros(n, dtype=bool)
-    for j, name in enumerate(names):
-        if cols_raw is None:
-            values = grid[:, j].copy()
-            unparsable = nantext = np.zeros(n, dtype=bool)
-            cells = None
-        else:
-            cells = cols_raw[j]
-            values, unparsable, nantext = _to_float(cells)
-        if name in KNOWN:
-            if cells is not None:
-                for k in np.flatnonzero(unparsable):
-                    issues.append(RowIssue(int(lines_arr[k]), name, _short(str(cells[k])), "not a number"))
-                for k in np.flatnonzero(nantext & ~bad):
-                    issues.append(RowIssue(int(lines_arr[k]), name, str(cells[k]), "not a finite number"))
-                bad |= unparsable | nantext
-            columns[name] = values
-        else:
-            extra_columns.append(name)
-            if cells is None or (n and np.any(cells != "") and not np.any(unparsable)):
-                columns[name] = values
-            else:
-                extra_text[name] = [str(c) for c in cells]
+    columns, extra_text, extra_columns, lines_arr, bad = _parse_rows(data, line_no, names, issues)
 
     issues_v, bad_v = _validate(columns, lines_arr, already_bad=bad)
     issues.extend(issues_v)
@@ -365,6 +315,90 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
         detail = f"; first problem: {tel.issues[0]}" if tel.issues else ""
         raise BiroInputError(f"{source}: no usable data rows ({len(tel.issues)} reported){detail}")
     return tel
+
+
+_Parsed = tuple[dict[str, np.ndarray], dict[str, list[str]], list[str], np.ndarray, np.ndarray]
+
+
+def _parse_rows(data: list[str], line_no: list[int], names: list[str], issues: list[RowIssue]) -> _Parsed:
+    """Data lines -> (columns, extra_text, extra_columns, line numbers, bad-row mask).
+
+    Three speeds: a clean file goes through numpy's C parser in one call; a file with a few
+    bad lines has its clean lines parsed that way and only the suspicious ones cell by cell;
+    anything else (e.g. a text column on every line) is parsed cell by cell throughout.
+    """
+    ncol = len(names)
+    grid = _fast_grid(data, ncol)
+    if grid is not None:
+        extra = [nm for nm in names if nm not in KNOWN]
+        cols = {nm: grid[:, j].copy() for j, nm in enumerate(names)}
+        return cols, {}, extra, np.asarray(line_no, dtype=np.int64), np.zeros(len(data), dtype=bool)
+    if data:
+        suspicious = np.fromiter(
+            (ln.count(",") != ncol - 1 or _NOT_NUMERIC.search(ln) is not None for ln in data),
+            dtype=bool,
+            count=len(data),
+        )
+        if suspicious.mean() < 0.5:
+            clean = np.flatnonzero(~suspicious)
+            grid = _fast_grid([data[k] for k in clean], ncol)
+            if grid is not None:
+                sus = np.flatnonzero(suspicious)
+                sub: list[RowIssue] = []
+                s_cols, s_text, extra, s_lines, s_bad = _slow_rows(
+                    [data[k] for k in sus], [line_no[k] for k in sus], names, sub
+                )
+                if not s_text:  # no unknown column turned out to be text: merge in file order
+                    lines_all = np.concatenate([np.asarray(line_no, dtype=np.int64)[clean], s_lines])
+                    order = np.argsort(lines_all, kind="stable")
+                    cols = {
+                        nm: np.concatenate([grid[:, j], s_cols[nm]])[order] for j, nm in enumerate(names)
+                    }
+                    bad = np.concatenate([np.zeros(clean.size, dtype=bool), s_bad])[order]
+                    issues.extend(sub)
+                    return cols, {}, extra, lines_all[order], bad
+    return _slow_rows(data, line_no, names, issues)
+
+
+def _slow_rows(data: list[str], line_no: list[int], names: list[str], issues: list[RowIssue]) -> _Parsed:
+    """Cell by cell: every bad cell of a known column is reported with its line and text."""
+    ncol = len(names)
+    rows: list[list[str]] = []
+    kept_lines: list[int] = []
+    for line, ln in zip(data, line_no, strict=True):
+        cells = line.split(",")
+        if len(cells) != ncol:
+            issues.append(RowIssue(ln, "*", _short(line), f"expected {ncol} fields, found {len(cells)}"))
+            continue
+        rows.append(cells)
+        kept_lines.append(ln)
+    lines_arr = np.asarray(kept_lines, dtype=np.int64)
+    n = len(rows)
+    if n:
+        cols_raw = [np.asarray([c.strip().strip('"') for c in col], dtype=str) for col in zip(*rows, strict=True)]
+    else:
+        cols_raw = [np.empty(0, dtype=str) for _ in names]
+    columns: dict[str, np.ndarray] = {}
+    extra_text: dict[str, list[str]] = {}
+    extra_columns: list[str] = []
+    bad = np.zeros(n, dtype=bool)
+    for j, name in enumerate(names):
+        cells_j = cols_raw[j]
+        values, unparsable, nantext = _to_float(cells_j)
+        if name in KNOWN:
+            for k in np.flatnonzero(unparsable):
+                issues.append(RowIssue(int(lines_arr[k]), name, _short(str(cells_j[k])), "not a number"))
+            for k in np.flatnonzero(nantext & ~bad):
+                issues.append(RowIssue(int(lines_arr[k]), name, str(cells_j[k]), "not a finite number"))
+            bad |= unparsable | nantext
+            columns[name] = values
+        else:
+            extra_columns.append(name)
+            if np.any(unparsable):
+                extra_text[name] = [str(c) for c in cells_j]
+            else:
+                columns[name] = values
+    return columns, extra_text, extra_columns, lines_arr, bad
 
 
 def _fast_grid(data: list[str], ncol: int) -> np.ndarray | None:

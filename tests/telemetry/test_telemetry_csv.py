@@ -239,3 +239,16 @@ def test_quoted_header_and_cells_from_a_spreadsheet() -> None:
     np.testing.assert_allclose(tel.column("speed_mps"), [1.5, 2.0])
     np.testing.assert_allclose(tel.column("battery_current_a"), [1.0, -3.0])
     assert tel.extra_text["note"] == ["ok", "x"] and tel.issues == []
+
+
+def test_mostly_clean_file_takes_the_mixed_path_with_the_same_verdicts() -> None:
+    """Without the text column, the clean lines go through the C parser and only the bad ones
+    cell by cell; the verdicts must equal those of the all-cells path."""
+    full = read_telemetry(DATA / "telemetry_bad_rows.csv")
+    lines = (DATA / "telemetry_bad_rows.csv").read_text().splitlines()
+    cut = [ln if ln.startswith("#") or ln.count(",") < 13 else ln.rsplit(",", 1)[0] for ln in lines]
+    pad = [f"{2.0 + k * 0.1:.1f},1.000,48.00,1.00,77.0,98000.0,5.0,,,,,0.1,0.0" for k in range(40)]
+    tel = parse_telemetry("\n".join(cut + pad) + "\n", "mixed")
+    assert [(i.line, i.column, i.value) for i in tel.issues] == [(i.line, i.column, i.value) for i in full.issues]
+    np.testing.assert_allclose(tel.column("t_s")[:5], full.column("t_s"))
+    assert len(tel) == 5 + 40 and tel.extra_columns == []
