@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import real_data_dir
+from elevation_helpers import real_data_dir
 
 from biro_core.cli import main
 from biro_core.telemetry import read_telemetry, telemetry_from_columns, write_telemetry

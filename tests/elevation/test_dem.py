@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 import tifffile
-from conftest import plane, write_hgt
+from elevation_helpers import plane, write_hgt
 
 from biro_core.cli import main
 from biro_core.errors import BiroInputError

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import real_data_dir, write_hgt
+from elevation_helpers import real_data_dir, write_hgt
 
 from biro_elevation import fusion as F
 from biro_elevation import sources as S

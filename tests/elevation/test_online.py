@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import real_data_dir, write_hgt
+from elevation_helpers import real_data_dir, write_hgt
 
 from biro_elevation import fusion as F
 from biro_elevation.dem import DemSource
