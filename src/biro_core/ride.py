@@ -6,7 +6,8 @@ a ride through these functions, so they agree on the numbers.
 Derived signals, and why:
 - acceleration: local 4th-order fit of the speed over ±1 s (`numerics.smooth_derivative`); a
   plain difference of quantized CAN speed would turn 0.01 km/h steps into spikes.
-- slope (rise/run, positive uphill): from `elevation_m` (an outside profile, e.g. the simulator's
+- slope (rise/run, positive uphill): a fused `slope` column (`biro elevation`, the elevation node)
+  as given; else from `elevation_m` (an outside profile, e.g. the simulator's
   road or a DEM) as the least-squares gradient over a 20 m window along travelled distance; else from
   the barometer (temperature-compensated) over a longer window; else 0 and grade cannot be judged.
 - heading (0 = north, clockwise): `heading_deg`, else the GNSS track's bearing; else unknown.
@@ -141,8 +142,12 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
     slope = np.zeros_like(t)
     slope_source = "none"
     elevation = col("elevation_m")
+    fused = col("slope")  # `biro elevation` / the elevation node: the fused slope, used as given
     span = float(distance[-1] - distance[0])
-    if span > 5.0 and elevation is not None:
+    if span > 5.0 and fused is not None:
+        slope = np.clip(fused, -0.4, 0.4)
+        slope_source = "slope"
+    elif span > 5.0 and elevation is not None:
         slope = _slope_along(distance, elevation, SLOPE_WINDOW_M)
         slope_source = "elevation_m"
     elif span > 5.0 and pressure is not None:

@@ -1,0 +1,205 @@
+"""biro_dynamics: runs the core energy model (biro_core.live.LiveEstimator) on the live signals.
+
+Subscribes /biro/motor (MotorState: speed, the sample clock), /biro/battery (BatteryState: ROS sign,
+current negative when discharging — flipped here to the core's positive-discharging), /biro/elevation
+(slope, positive uphill, and its std), /biro/ambient_temperature (°C), /biro/pressure (Pa),
+/biro/gnss (course), /biro/rental (crew mass). Publishes /biro/energy (EnergyEstimate) at
+`publish_rate_hz` and /diagnostics at 1 Hz. The estimate is the offline evaluation's, one
+half-window (1 s) late. Counters are saved to `state_file` and restored at start when sane, so a
+restarted node resumes its SOC and energies.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from biro_bringup import diagnostics as diag
+from biro_bringup.noderunner import run_node
+from biro_bringup.params import declare
+from biro_core.errors import BiroInputError
+from biro_core.live import Estimate, LiveEstimator, LiveSample
+from biro_core.model import Model
+from biro_core.profile import load_profile
+
+
+def stamp_s(msg: Any) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+class DynamicsNode(Node):
+    """Wires topics to the LiveEstimator; no physics here."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("dynamics", **kwargs)
+        profile = declare(self, "profile", "biro", "vehicle profile: a bundled name or a YAML path")
+        self.rate = declare(self, "publish_rate_hz", 10.0, "rate of /biro/energy", min_value=0.5, max_value=100.0)
+        crew = declare(self, "crew_mass_kg", -1.0, "crew mass until /biro/rental says; < 0: the profile's",
+                       min_value=-1.0, max_value=1000.0)
+        self.state_file = declare(self, "state_file", "", "where SOC and energy counters are saved ('' = nowhere)")
+        self.save_period = declare(self, "state_save_period_s", 1.0, "how often the counters are saved",
+                                   min_value=0.1, max_value=3600.0)
+        self.timeouts = {
+            "battery": declare(self, "battery_timeout_s", 0.5, "battery data older than this is stale",
+                               min_value=0.01, max_value=60.0),
+            "elevation": declare(self, "elevation_timeout_s", 2.0, "slope older than this: flat road assumed",
+                                 min_value=0.01, max_value=600.0),
+            "ambient": declare(self, "ambient_timeout_s", 5.0, "temperature/pressure older than this are unused",
+                               min_value=0.01, max_value=600.0),
+        }
+        try:
+            self.model = Model(load_profile(profile))
+        except BiroInputError as exc:
+            raise ValueError(f"parameter 'profile': {exc}") from exc
+        self.est = LiveEstimator(self.model, crew_mass_kg=None if crew < 0 else crew)
+        self.restore_msg = "waiting for the first sample" if self.state_file else "state not persisted"
+        self._restored = not self.state_file
+        self.latest: Estimate | None = None
+        self.last: dict[str, tuple[float, Any]] = {}
+        self.rejected_stamps = 0
+        self.samples = 0
+        self._last_save = time.monotonic()
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import BatteryState, FluidPressure, Temperature
+
+        from biro_interfaces.msg import ElevationEstimate, EnergyEstimate, GnssStatus, MotorState, RentalInfo
+
+        self.EnergyEstimate = EnergyEstimate
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(MotorState, "/biro/motor", self.on_motor, qos)
+        for topic, typ, key in (("/biro/battery", BatteryState, "battery"), ("/biro/elevation", ElevationEstimate,
+                                "elevation"), ("/biro/ambient_temperature", Temperature, "temperature"),
+                                ("/biro/pressure", FluidPressure, "pressure"), ("/biro/gnss", GnssStatus, "gnss")):
+            self.create_subscription(typ, topic, lambda m, k=key: self.last.__setitem__(k, (stamp_s(m), m)), qos)
+        self.create_subscription(RentalInfo, "/biro/rental", self.on_rental, qos)
+        self.pub = self.create_publisher(EnergyEstimate, "/biro/energy", qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0 / self.rate, self.publish)
+        self.create_timer(1.0, self.publish_diagnostics)
+
+    def _fresh(self, key: str, t: float, timeout: float) -> Any:
+        """The latest message of `key` if its stamp is within `timeout` of bus time t, else None."""
+        item = self.last.get(key)
+        return item[1] if item is not None and abs(t - item[0]) <= timeout else None
+
+    def on_rental(self, msg: Any) -> None:
+        if math.isfinite(msg.crew_mass_kg) and 0.0 <= msg.crew_mass_kg <= 1000.0:
+            self.est.crew_mass_kg = float(msg.crew_mass_kg)
+
+    def on_motor(self, msg: Any) -> None:
+        t = stamp_s(msg)
+        speed = float(msg.vehicle_speed_mps)
+        if not math.isfinite(speed):
+            return
+        s = LiveSample(t=t, speed=max(speed, 0.0))
+        bat = self._fresh("battery", t, self.timeouts["battery"])
+        if bat is not None:
+            s.voltage, s.current = float(bat.voltage), -float(bat.current)  # ROS: negative = discharging
+            s.soc = float(bat.percentage) if 0.0 <= bat.percentage <= 1.0 else math.nan
+        el = self._fresh("elevation", t, self.timeouts["elevation"])
+        if el is not None and math.isfinite(el.slope):
+            s.slope, s.slope_std = float(el.slope), float(el.slope_std)
+        tmp = self._fresh("temperature", t, self.timeouts["ambient"])
+        if tmp is not None and math.isfinite(tmp.temperature):
+            s.ambient_temp_k = float(tmp.temperature) + 273.15
+        prs = self._fresh("pressure", t, self.timeouts["ambient"])
+        if prs is not None and math.isfinite(prs.fluid_pressure):
+            s.pressure_pa = float(prs.fluid_pressure)
+        gn = self._fresh("gnss", t, 3.0)
+        if gn is not None and math.isfinite(gn.course_rad):
+            s.heading = float(gn.course_rad)
+        if self.est.buf and t <= self.est.buf[-1].t:
+            self.rejected_stamps += 1  # a clock jump backwards or a repeated frame: reported, not used
+            if t < self.est.buf[-1].t - 5.0:  # a real jump: start a new integration window, keep the counters
+                counters = self.est.counters
+                self.est = LiveEstimator(self.model, crew_mass_kg=self.est.crew_mass_kg)
+                self.est.counters = counters
+            return
+        if not self._restored:  # restore at the first sample: its bus time tells whether the state is ours
+            self._restored = True
+            self.restore_msg = self.est.restore(self.state_file, now_t=t)
+            self.get_logger().info(self.restore_msg)
+        self.samples += 1
+        for e in self.est.push(s):
+            self.latest = e
+        if self.state_file and time.monotonic() - self._last_save >= self.save_period:
+            self._last_save = time.monotonic()
+            try:
+                Path(self.state_file).parent.mkdir(parents=True, exist_ok=True)
+                self.est.save(self.state_file)
+            except OSError as exc:
+                self.get_logger().warning(f"cannot save state to {self.state_file}: {exc}")
+
+    def publish(self) -> None:
+        e = self.latest
+        if e is None:
+            return
+        msg = self.EnergyEstimate()
+        msg.header.stamp.sec = int(e.t)
+        msg.header.stamp.nanosec = int(round((e.t - int(e.t)) * 1e9)) % 1_000_000_000
+        msg.header.frame_id = "base_link"
+        msg.speed_mps = e.speed
+        msg.distance_m = e.distance_m
+        msg.measured_power_w = e.measured_power_w
+        msg.modeled_power_w = e.modeled_power_w
+        msg.residual_power_w = e.residual_power_w
+        msg.measured_energy_j = e.measured_energy_j
+        msg.modeled_energy_j = e.modeled_energy_j
+        msg.measured_soc = e.measured_soc
+        msg.modeled_soc = e.modeled_soc
+        msg.over_demand = e.over_demand
+        names = list(e.effect_energy_j)
+        msg.effect_names = names
+        msg.effect_power_w = [e.effect_power_w.get(n, 0.0) for n in names]
+        msg.effect_energy_j = [e.effect_energy_j[n] for n in names]
+        self.pub.publish(msg)
+
+    def publish_diagnostics(self) -> None:
+        e = self.latest
+        t_now = e.t if e else None
+        statuses = []
+        level = diag.OK
+        message = "estimating" if e else "waiting for /biro/motor"
+        if e is not None and e.over_demand:
+            level, message = diag.WARN, "the pack cannot deliver the modeled demand"
+        statuses.append(diag.status("dynamics: estimate", level, message, {
+            "samples": self.samples, "rejected_stamps": self.rejected_stamps, "state": self.restore_msg,
+            "modeled_energy_wh": (e.modeled_energy_j / 3600.0) if e else 0.0,
+            "grade_power_std_w": e.grade_power_std_w if e else 0.0}))
+        for key, timeout in (("battery", self.timeouts["battery"]), ("elevation", self.timeouts["elevation"]),
+                             ("temperature", self.timeouts["ambient"]), ("pressure", self.timeouts["ambient"])):
+            item = self.last.get(key)
+            if t_now is None:
+                continue
+            if item is None or abs(t_now - item[0]) > timeout + 1.0:
+                what = {"battery": "no battery data: measured power unknown",
+                        "elevation": "no slope: flat road assumed",
+                        "temperature": "no temperature: cold effects off, default air density",
+                        "pressure": "no pressure: default air density"}[key]
+                statuses.append(diag.status(f"dynamics: {key} input", diag.WARN if key != "battery" else diag.ERROR,
+                                            what))
+            else:
+                statuses.append(diag.status(f"dynamics: {key} input", diag.OK, "fresh"))
+        self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), *statuses))
+
+    def close(self) -> None:
+        if self.state_file and self.est.counters.modeled_energy_j:
+            try:
+                self.est.save(self.state_file)
+            except OSError:
+                pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(DynamicsNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
