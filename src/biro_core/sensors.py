@@ -137,7 +137,7 @@ def apply_sensor_noise(
         for _ in range(2):
             w = omega + p.wheel_speed_noise_rad_s * rng.standard_normal(n)
             w = quantize(w, p.wheel_speed_step_rad_s)
-            wheels.append(np.where(v < p.standstill_mps, quantize(omega, p.wheel_speed_step_rad_s), w))
+            wheels.append(np.where(v < p.standstill_mps, 0.0, w))  # no encoder pulses: reads 0
         out["speed_mps"] = np.maximum(0.5 * (wheels[0] + wheels[1]) * p.wheel_radius_m, 0.0)
 
     if "battery_voltage_v" in out:
