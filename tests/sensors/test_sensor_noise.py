@@ -57,6 +57,8 @@ def test_speed_from_quantized_wheel_speeds_and_exact_standstill() -> None:
     # the mean of two wheels moves in half steps of 0.01 rad/s
     assert _on_grid(s, P.wheel_radius_m * P.wheel_speed_step_rad_s / 2)
     assert np.all(s >= 0)
+    creep = apply_sensor_noise({"t_s": np.arange(100.0), "speed_mps": np.full(100, 0.03)}, np.random.default_rng(2))
+    assert np.all(creep["speed_mps"] == 0.0)  # below 0.05 m/s the encoders give no pulses
 
 
 def test_soc_whole_percent_and_pedal_steps() -> None:
