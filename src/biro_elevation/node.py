@@ -1,0 +1,265 @@
+"""Elevation node: thin rclpy glue over online.OnlineElevation (the pure core).
+
+Subscribes /biro/pressure (FluidPressure), /biro/ambient_temperature (Temperature), /biro/fix
+(NavSatFix), /biro/gnss (GnssStatus, pDOP), /biro/motor (MotorState, vehicle_speed_mps for the
+distance); publishes /biro/elevation (ElevationEstimate: altitude, slope = rise over run along
+travel, positive uphill, and their 1σ) after every fused barometer sample and at least at
+publish_rate_hz, and /diagnostics. Times are the messages' header stamps (bus time), so a replay
+at any rate gives the same estimates. Parameters: config/elevation.yaml (each documented there).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from biro_bringup import diagnostics as diag
+from biro_bringup.noderunner import run_node
+from biro_bringup.params import declare
+from biro_core.errors import BiroInputError
+
+# The estimation modules (filterpy pulls in scipy: seconds on a busy machine) are imported inside
+# the node, i.e. after run_node owns SIGINT/SIGTERM, so an early Ctrl-C still shuts down cleanly.
+
+# FusionConfig field -> (description, min, max); every one becomes a parameter of the same name.
+FUSION_PARAMS: dict[str, tuple[str, float, float]] = {
+    "sigma_baro_m": ("1σ of one barometric altitude sample, m", 0.001, 10.0),
+    "baro_drift_m_per_sqrt_s": ("random walk of the barometer offset (weather), m/√s", 0.0, 10.0),
+    "slope_change_per_sqrt_m": ("random walk of the slope per √m travelled", 1e-5, 1.0),
+    "alt_jitter_m_per_sqrt_m": ("extra altitude random walk per √m travelled, m/√m", 0.0, 10.0),
+    "sigma_dem_m": ("1σ of a DEM post on the road, m", 0.01, 100.0),
+    "dem_pos_sigma_per_pdop_m": ("horizontal GNSS error per unit pDOP (DEM noise x terrain gradient), m", 0.0, 100.0),
+    "dem_gradient_step_m": ("finite-difference step for the terrain gradient, m", 1.0, 500.0),
+    "gnss_base_m": ("1σ of GNSS altitude per unit pDOP, m", 0.1, 100.0),
+    "gnss_max_pdop": ("GNSS altitude rejected above this pDOP (paper: > 7 poor)", 1.0, 50.0),
+    "sigma_profile_m": ("1σ of an outside elevation profile, m", 0.01, 100.0),
+    "gate_sigma": ("innovation gate, standard deviations", 1.0, 100.0),
+    "baro_gate_floor_m": ("barometer refused by the gate only beyond this innovation, m", 0.0, 1000.0),
+    "gate_reset": ("consecutive refusals after which a source is believed again", 1, 100000),
+    "init_slope_std": ("prior slope 1σ (and after a stop, for a possible U-turn)", 1e-4, 1.0),
+    "init_alt_std_m": ("prior altitude and baro-offset 1σ, m", 1.0, 10000.0),
+    "standstill_mps": ("below this wheel speed the car stands: distance does not advance, m/s", 0.0, 2.0),
+    "standstill_baro_m_per_sqrt_s": ("extra baro-offset random walk while standing, m/√s", 0.0, 10.0),
+    "stop_reopen_s": ("a stop this long re-opens the slope uncertainty, s", 0.0, 3600.0),
+    "max_dt_s": ("longest gap that advances distance by speed x time, s", 0.01, 60.0),
+    "frozen_baro_s": ("identical pressure readings this long = frozen barometer, s", 0.1, 600.0),
+    "track_margin_m": ("GNSS fix farther than wheel distance + this from the last = a jump, m", 1.0, 10000.0),
+}
+
+
+def stamp_s(stamp: Any) -> float:
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def stamp_msg(t: float) -> Any:
+    from builtin_interfaces.msg import Time
+
+    t = max(0.0, t) if math.isfinite(t) else 0.0
+    sec = int(math.floor(t))
+    return Time(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+class ElevationNode(Node):
+    """Wires topics, parameters and timers to OnlineElevation; no estimation code here."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("elevation", **kwargs)
+        from biro_elevation.fusion import FusionConfig
+        from biro_elevation.online import OnlineElevation, Timeouts
+
+        p = self._declare_parameters()
+        self.p = p
+        cfg = FusionConfig(**{k: p[k] for k in FUSION_PARAMS})
+        self.dem_error = ""
+        dem = None
+        if p["dem_dir"]:
+            from biro_elevation.dem import DemSource
+
+            try:
+                dem = DemSource(p["dem_dir"], max_cache_bytes=int(p["dem_cache_mb"]) * 2**20)
+                if not dem.entries:
+                    self.dem_error = f"dem_dir {p['dem_dir']} holds no .hgt/.tif tiles"
+            except BiroInputError as exc:  # missing folder: run on, say so on /diagnostics
+                self.dem_error = str(exc)
+                self.get_logger().error(f"parameter 'dem_dir': {exc}; running without DEM")
+        to = Timeouts(p["baro_timeout_s"], p["fix_timeout_s"], p["motor_timeout_s"], p["source_window_s"])
+        self.core = OnlineElevation(cfg, dem, to)
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import FluidPressure, NavSatFix, NavSatStatus, Temperature
+
+        from biro_interfaces.msg import ElevationEstimate, GnssStatus, MotorState
+
+        self.Est = ElevationEstimate
+        self.no_fix = NavSatStatus.STATUS_NO_FIX
+        qos = QoSProfile(depth=p["queue_depth"], reliability=ReliabilityPolicy.RELIABLE)
+        self.pub = self.create_publisher(ElevationEstimate, "/biro/elevation", qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(FluidPressure, "/biro/pressure", self._on_pressure, qos)
+        self.create_subscription(Temperature, "/biro/ambient_temperature", self._on_temperature, qos)
+        self.create_subscription(NavSatFix, "/biro/fix", self._on_fix, qos)
+        self.create_subscription(GnssStatus, "/biro/gnss", self._on_gnss, qos)
+        self.create_subscription(MotorState, "/biro/motor", self._on_motor, qos)
+        self.period = 1.0 / p["publish_rate_hz"]
+        self.last_pub_wall = 0.0
+        self.last_msg_wall = time.monotonic()
+        self.published = 0
+        self.create_timer(self.period, self._tick)
+        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
+        self.get_logger().info(
+            f"dem_dir={p['dem_dir'] or '-'} ({len(dem.entries) if dem else 0} tiles), "
+            f"publish_rate_hz={p['publish_rate_hz']:g}"
+        )
+
+    def _declare_parameters(self) -> dict[str, Any]:
+        d = declare
+        p = {
+            "dem_dir": d(self, "dem_dir", "", "folder of SRTM .hgt/.hgt.zip and GeoTIFF tiles; empty: no DEM"),
+            "dem_cache_mb": d(
+                self,
+                "dem_cache_mb",
+                256,
+                "tile cache bound, MiB (a 1-arc-second tile is 50)",
+                min_value=8,
+                max_value=65536,
+            ),
+            "publish_rate_hz": d(
+                self,
+                "publish_rate_hz",
+                10.0,
+                "least /biro/elevation rate (it is also published on every fused baro sample)",
+                min_value=1.0,
+                max_value=200.0,
+            ),
+            "diagnostics_period_s": d(
+                self, "diagnostics_period_s", 1.0, "/diagnostics period, s", min_value=0.1, max_value=60.0
+            ),
+            "baro_timeout_s": d(
+                self,
+                "baro_timeout_s",
+                1.0,
+                "no pressure for this long: barometer lost, s",
+                min_value=0.05,
+                max_value=600.0,
+            ),
+            "fix_timeout_s": d(
+                self, "fix_timeout_s", 3.0, "no NavSatFix for this long: GNSS lost, s", min_value=0.1, max_value=600.0
+            ),
+            "motor_timeout_s": d(
+                self,
+                "motor_timeout_s",
+                0.5,
+                "no MotorState for this long: odometry lost, s",
+                min_value=0.01,
+                max_value=600.0,
+            ),
+            "source_window_s": d(
+                self,
+                "source_window_s",
+                3.0,
+                "a source counts in the `sources` bitmask if fused this recently, s",
+                min_value=0.1,
+                max_value=600.0,
+            ),
+            "frame_id": d(self, "frame_id", "base_link", "header frame_id of /biro/elevation"),
+            "queue_depth": d(
+                self, "queue_depth", 100, "subscription/publisher queue depth (reliable)", min_value=1, max_value=10000
+            ),
+        }
+        from biro_elevation.fusion import FusionConfig
+
+        defaults = FusionConfig()
+        for name, (desc, lo, hi) in FUSION_PARAMS.items():
+            default = getattr(defaults, name)
+            p[name] = d(self, name, default, desc, min_value=lo, max_value=hi)
+        return p
+
+    # ---- callbacks: convert and hand over -------------------------------------------------------
+    def _seen(self) -> None:
+        self.last_msg_wall = time.monotonic()
+
+    def _on_motor(self, m: Any) -> None:
+        self._seen()
+        self.core.on_motor(stamp_s(m.header.stamp), m.vehicle_speed_mps)
+
+    def _on_temperature(self, m: Any) -> None:
+        self._seen()
+        self.core.on_temperature(stamp_s(m.header.stamp), m.temperature)
+
+    def _on_gnss(self, m: Any) -> None:
+        self._seen()
+        self.core.on_gnss(stamp_s(m.header.stamp), m.pdop)
+
+    def _on_fix(self, m: Any) -> None:
+        self._seen()
+        self.core.on_fix(
+            stamp_s(m.header.stamp), m.latitude, m.longitude, m.altitude, has_fix=m.status.status > self.no_fix
+        )
+
+    def _on_pressure(self, m: Any) -> None:
+        self._seen()
+        if self.core.on_pressure(stamp_s(m.header.stamp), m.fluid_pressure):
+            self._publish()
+
+    # ---- outputs -----------------------------------------------------------------------------------
+    def _publish(self) -> None:
+        e = self.core.estimate()
+        if e is None:
+            return
+        msg = self.Est(
+            distance_m=float(e.distance_m),
+            altitude_m=float(e.altitude_m),
+            altitude_std_m=float(e.altitude_std_m),
+            slope=float(e.slope),
+            slope_std=float(e.slope_std),
+            sources=int(e.sources) & 0xFF,
+        )
+        msg.header.stamp = stamp_msg(e.t)
+        msg.header.frame_id = self.p["frame_id"]
+        self.pub.publish(msg)
+        self.published += 1
+        self.last_pub_wall = time.monotonic()
+
+    def _tick(self) -> None:
+        """Keep the least rate when the barometer is silent (the estimate then holds/extrapolates)."""
+        if time.monotonic() - self.last_pub_wall >= 0.9 * self.period:
+            self._publish()
+
+    def _publish_diagnostics(self) -> None:
+        # bus time runs on while nothing arrives, as wall time does (live); a stopped replay times out
+        t = self.core.t_latest + (time.monotonic() - self.last_msg_wall)
+        statuses = [
+            diag.status(h.name, h.level, h.message, h.values, hardware_id="biro_elevation")
+            for h in self.core.health(t if math.isfinite(t) else None)
+        ]
+        if self.dem_error:
+            statuses = [s for s in statuses if s.name != "elevation: dem"]
+            statuses.append(diag.status("elevation: dem", diag.WARN, self.dem_error, hardware_id="biro_elevation"))
+        statuses.append(
+            diag.status(
+                "elevation: output",
+                diag.OK,
+                f"{self.published} estimates published",
+                {"published": self.published},
+                hardware_id="biro_elevation",
+            )
+        )
+        self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), *statuses))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rclpy.exceptions import ParameterException
+
+    try:
+        return run_node(ElevationNode, argv)
+    except (ValueError, ParameterException) as exc:  # a bad parameter: one line, exit 2
+        print(f"elevation: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
