@@ -30,7 +30,7 @@ nodes:
     role: can_source                  # started with source=log at --rate when --replay LOG
   - name: elevation
     module: biro_elevation.node
-    params: elevation.yaml
+    params: ../../biro_elevation/config/elevation.yaml   # the elevation engineer's documented file
     required: true
   - name: dynamics
     module: biro_dynamics.node
