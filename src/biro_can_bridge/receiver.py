@@ -144,7 +144,7 @@ class BusSource:
     def _fail(self, what: str, exc: BaseException) -> None:
         self.errors += 1
         self.last_error = f"{type(exc).__name__}: {exc}"
-        self._events.append(Event("bus_error", self.name, what, f"{what} failed: {self.last_error}; "
+        self._events.append(Event("bus_error", self.name, what, f"{self.name}: {what} failed: {self.last_error}; "
                                   f"retry in {self.backoff:.2g} s"))
         if self.bus is not None:
             try:
@@ -168,7 +168,7 @@ class BusSource:
         self.opened += 1
         if self.opened > 1:
             self.restarts += 1
-            self._events.append(Event("bus_restart", self.name, str(self.restarts), "bus recreated"))
+            self._events.append(Event("bus_restart", self.name, str(self.restarts), f"{self.name}: bus recreated"))
         return True
 
     def recv(self, timeout: float) -> can.Message | None:
