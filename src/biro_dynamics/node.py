@@ -72,7 +72,8 @@ class DynamicsNode(Node):
         from biro_interfaces.msg import ElevationEstimate, EnergyEstimate, GnssStatus, MotorState, RentalInfo
 
         self.EnergyEstimate = EnergyEstimate
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        # deep queues: a 20x replay on a busy machine delivers bursts; a dropped sample bends the energy integral
+        qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(MotorState, "/biro/motor", self.on_motor, qos)
         for topic, typ, key in (("/biro/battery", BatteryState, "battery"), ("/biro/elevation", ElevationEstimate,
                                 "elevation"), ("/biro/ambient_temperature", Temperature, "temperature"),
