@@ -143,16 +143,25 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> Profile:
     model = data["model"]
     if not isinstance(model, list) or not model:
         raise BiroInputError(f"{source}: 'model' must be a non-empty list of effect names")
-    for name in model:
-        effect_class(str(name))
+    try:
+        for name in model:
+            effect_class(str(name))
+    except BiroInputError as exc:
+        raise BiroInputError(f"{source}: model: {exc}") from None
     effects: dict[str, dict[str, float]] = {}
     for name, values in (data.get("effects") or {}).items():
-        cls = effect_class(str(name))
+        try:
+            cls = effect_class(str(name))
+        except BiroInputError as exc:
+            raise BiroInputError(f"{source}: effects: {exc}") from None
         if not isinstance(values, dict):
             raise BiroInputError(f"{source}: effects.{name} must be a mapping of parameter values")
         effects[cls.name] = {}
         for key, val in values.items():
-            prm = cls.param(str(key))
+            try:
+                prm = cls.param(str(key))
+            except BiroInputError as exc:
+                raise BiroInputError(f"{source}: effects.{name}: {exc}") from None
             effects[cls.name][prm.name] = _number(f"{source}: effects.{name}", prm.name, val, prm.lower, prm.upper)
     return Profile(
         name=str(data["name"]),
