@@ -498,13 +498,21 @@ class Receiver:
 
     # ---- time and state ----------------------------------------------------------------------------
     def bus_now(self) -> float:
-        """Estimated bus time now: the last frame's stamp plus the wall time since, scaled by the
-        source's rate (0 for as-fast-as-possible replay: the last stamp)."""
+        """Estimated bus time now. Live: the last frame's stamp plus the wall time since (a bus
+        gone silent times out). Replaying: the last stamp itself while the log plays, so a slow
+        or late poll never makes a message look stale (only the log's own frames count); after
+        the end of the log the clock runs on at the replay rate (at least real time)."""
         if not math.isfinite(self.last_bus_time):
             return math.nan
-        rate = getattr(self.source, "rate", 0.0) if self.source is not None else 0.0
-        if getattr(self.source, "finished", False):
-            rate = 0.0
+        src = self.source
+        if src is None:
+            return self.last_bus_time
+        if isinstance(src, LogSource):
+            if not src.finished:
+                return self.last_bus_time
+            rate = max(src.rate, 1.0)
+        else:
+            rate = getattr(src, "rate", 1.0)
         return self.last_bus_time + rate * max(0.0, self.clock() - self._wall_at_last)
 
     def check_timeouts(self, now: float | None = None) -> list[tuple[str, str, str]]:

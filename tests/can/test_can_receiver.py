@@ -73,6 +73,23 @@ def test_log_replay_as_fast_as_possible_and_at_rate(tmp_path: Path) -> None:
     assert 0.18 <= elapsed < 1.5, elapsed
 
 
+def test_late_polls_during_fast_replay_raise_no_false_timeouts(tmp_path: Path) -> None:
+    path = tmp_path / "ride.log"
+    write_ride_log(path, make_ride(2.0), {})
+    rx = Receiver(source=LogSource(path, rate=20.0))
+    while not rx.finished:
+        rx.poll(max_frames=5000, timeout=0.0)
+        rx.check_timeouts()
+        time.sleep(0.03)  # a busy machine: 30 ms wall between polls = 0.6 s of bus time at 20x
+    assert [e for e in rx.take_events() if e.kind == "timeout"] == []
+    # once the log has ended, time runs on and every message goes stale
+    t_end = time.monotonic() + 0.5
+    while rx.state("BMS_PACK") != "stale" and time.monotonic() < t_end:
+        time.sleep(0.02)
+        rx.check_timeouts()
+    assert rx.state("BMS_PACK") == "stale"
+
+
 def test_replay_reports_corrupt_lines_and_keeps_going(tmp_path: Path) -> None:
     path = tmp_path / "ride.log"
     n = write_ride_log(path, make_ride(2.0), {})
