@@ -165,7 +165,7 @@ def test_virtual_drive_fusion_beats_every_single_source(drive):
     scores = {k: _score(vd, r) for k, r in res.items()}
     for k, (rmse, cover, en) in scores.items():
         print(
-            f"  {k:10s} slope RMSE {rmse:.4f}  within ±1σ {100 * cover:4.1f} %  "
+            f"  {k:10s} slope RMSE {rmse:.5f}  within ±1σ {100 * cover:4.1f} %  "
             f"grade energy {en / 1e3:6.1f} kJ ({100 * (en / e_true - 1):+5.1f} %)"
         )
     for k in SINGLE:
