@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import re
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,6 +126,7 @@ class Codec:
         self.by_id: dict[int, MessageInfo] = {}
         self.signals: dict[str, SignalInfo] = {}
         self._cantools: dict[int, cantools.database.can.Message] = {}
+        self._checks: dict[int, tuple] = {}
         for msg in self.db.messages:
             if msg.is_extended_frame:
                 raise BiroInputError(f"{path}: message {msg.name} uses an extended id; the Biro buses do not")
@@ -155,6 +157,14 @@ class Codec:
             self.messages[msg.name] = info_m
             self.by_id[msg.frame_id] = info_m
             self._cantools[msg.frame_id] = msg
+            # (name, not-available raw, scale, offset, low, high, info, start bit, mask, sign bit)
+            # for the hot decode loop; half a step of tolerance: the DBC limits are themselves
+            # rounded to the scale
+            self._checks[msg.frame_id] = tuple(
+                (i.name, i.na_raw, i.scale, i.offset, i.minimum - abs(i.scale) / 2, i.maximum + abs(i.scale) / 2,
+                 i, i.start, (1 << i.length) - 1, (1 << (i.length - 1)) if i.signed else 0)
+                for i in sigs
+            )
 
     # ---- decoding -------------------------------------------------------------------------
     def decode(
@@ -182,22 +192,24 @@ class Codec:
                 info.name,
                 problems=[f"{info.name} (0x{info.frame_id:X}) has DLC {len(payload)}, expected {info.dlc}"],
             )
-        raw = self._cantools[info.frame_id].decode(payload, decode_choices=False, scaling=False)
+        # all Biro signals are little-endian: one integer, then shift and mask per signal
+        # (equal to cantools' raw decode, checked by the tests; several times faster)
+        word = int.from_bytes(payload, "little")
         out: dict[str, float] = {}
         problems: list[str] = []
-        for s in info.signals:
-            r = int(raw[s.name])
-            if s.na_raw is not None and r == s.na_raw:
-                out[s.name] = math.nan
+        for name, na, scale, offset, lo, hi, s, start, mask, sign in self._checks[info.frame_id]:
+            r = (word >> start) & mask
+            if sign and r & sign:
+                r -= sign << 1
+            if r == na:
+                out[name] = math.nan
                 continue
-            v = r * s.scale + s.offset
-            # half a step of tolerance: the DBC limits are themselves rounded to the scale
-            tol = abs(s.scale) * 0.5
-            if not (s.minimum - tol <= v <= s.maximum + tol):
-                problems.append(f"{s.name}={v:.6g} {s.unit} outside [{s.minimum:g}, {s.maximum:g}]".strip())
-                out[s.name] = math.nan
+            v = r * scale + offset
+            if not (lo <= v <= hi):
+                problems.append(f"{name}={v:.6g} {s.unit} outside [{s.minimum:g}, {s.maximum:g}]".strip())
+                out[name] = math.nan
                 continue
-            out[s.name] = v
+            out[name] = v
         return Decoded("out_of_range" if problems else "ok", info.name, out, problems)
 
     def decode_message(self, msg: can.Message) -> Decoded:
@@ -526,8 +538,17 @@ class LogIssue:
         return f"line {self.line}: {self.reason} ({self.what} {self.value!r})"
 
 
+# the common case, a classic data frame: '(1598522400.000600) can0 110#BC07000000' [R|T]
+_CANDUMP_FAST = re.compile(r"\((\d+\.\d+)\) (\S+) ([0-9A-Fa-f]{3})#((?:[0-9A-Fa-f]{2}){0,8})(?: [RTrt])?")
+
+
 def _parse_candump_line(text: str) -> can.Message:
     """One candump -L line, '(ts) channel ID#DATA [R|T]'; ValueError with a reason otherwise."""
+    m = _CANDUMP_FAST.fullmatch(text)
+    if m is not None:
+        data = bytes.fromhex(m.group(4))
+        return can.Message(timestamp=float(m.group(1)), arbitration_id=int(m.group(3), 16), is_extended_id=False,
+                           dlc=len(data), data=data, channel=m.group(2))
     parts = text.split()
     if len(parts) == 4 and parts[3].upper() in ("R", "T"):
         parts = parts[:3]
@@ -684,7 +705,7 @@ def telemetry_from_frames(
 
     codec = codec or Codec()
     rx = Receiver(codec)
-    series: dict[str, tuple[list[float], list[float]]] = {s: ([], []) for s in codec.signals}
+    per_msg: dict[str, tuple[list[float], list[tuple[float, ...]]]] = {m: ([], []) for m in codec.messages}
     master_t: list[float] = []
     master_line: list[int] = []
     first_raw: float | None = None
@@ -692,7 +713,7 @@ def telemetry_from_frames(
     unknown: dict[int, list[int]] = {}
     for line, msg in frames:
         sample = rx.feed(msg)
-        for ev in rx.take_events():
+        for ev in rx.take_events() if rx.events else ():
             if ev.kind == "unknown_id":
                 rec = unknown.setdefault(ev.frame_id or 0, [line, 0])
                 rec[1] += 1
@@ -702,10 +723,9 @@ def telemetry_from_frames(
             continue
         if first_raw is None:
             first_raw = sample.raw_time
-        for name, v in sample.signals.items():
-            ts, vs = series[name]
-            ts.append(sample.bus_time)
-            vs.append(v)
+        rec = per_msg[sample.message]
+        rec[0].append(sample.bus_time)
+        rec[1].append(tuple(sample.signals.values()))  # in the DBC's signal order
         if sample.message == MASTER_MESSAGE:
             master_t.append(sample.bus_time)
             master_line.append(line)
@@ -720,9 +740,14 @@ def telemetry_from_frames(
     timeouts = default_timeouts(codec)
     window = 0.5 * codec.messages[MASTER_MESSAGE].cycle_s
     held: dict[str, np.ndarray] = {}
-    for name, (ts, vs) in series.items():
-        msg_name = codec.signals[name].message
-        held[name] = _hold(np.asarray(ts), np.asarray(vs), grid, window, timeouts.get(msg_name, math.inf))
+    series: dict[str, np.ndarray] = {}
+    for msg_name, (ts, rows) in per_msg.items():
+        sigs = codec.messages[msg_name].signals
+        ts_arr = np.asarray(ts, dtype=np.float64)
+        vals = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(sigs))
+        for j, sig in enumerate(sigs):
+            series[sig.name] = vals[:, j]
+            held[sig.name] = _hold(ts_arr, vals[:, j], grid, window, timeouts.get(msg_name, math.inf))
     cols: dict[str, np.ndarray] = {"t_s": grid - grid[0]}
     for col, (sigs, how) in _COLUMNS.items():
         arrs = [held[s] for s in sigs]
@@ -741,7 +766,7 @@ def telemetry_from_frames(
     meta: dict[str, str] = {"biro-telemetry": "1", "vehicle": "biro", "source_log": source}
     for key, sig, fmt in (("crew_mass_kg", "CrewMass", "{:g}"), ("ride_id", "RentalId", "{:d}"),
                           ("occupants", "Occupants", "{:d}")):
-        vs = np.asarray(series[sig][1])
+        vs = series[sig]
         vs = vs[np.isfinite(vs)]
         if vs.size:
             meta[key] = fmt.format(int(vs[0]) if fmt == "{:d}" else float(vs[0]))
@@ -749,7 +774,11 @@ def telemetry_from_frames(
         first_master_raw = first_raw + (grid[0] - rx.first_bus_time)
         meta["start_utc"] = _dt.datetime.fromtimestamp(first_master_raw, _dt.UTC).isoformat(
             timespec="milliseconds").replace("+00:00", "Z")
-    return telemetry_from_columns(cols, meta, source=source, line_numbers=master_line, issues=issues)
+    tel = telemetry_from_columns(cols, meta, source=source, line_numbers=master_line, issues=issues)
+    if len(tel) == 0:
+        raise BiroInputError(f"{source}: no usable rows ({len(tel.issues)} problem(s) reported); "
+                             f"first: {tel.issues[0] if tel.issues else 'none'}")
+    return tel
 
 
 def read_log_telemetry(path: str | Path):

@@ -95,3 +95,24 @@ def test_docs_table_lists_every_signal(codec: Codec) -> None:
         row = next((ln for ln in text.splitlines() if re.search(rf"\|\s*`?{name}`?\s*\|", ln)), None)
         assert row is not None, f"docs/can.md has no table row for {name}"
         assert f"{s.scale:g}".replace("1e-07", "1e-7") in row, f"docs/can.md row for {name} lacks the scale"
+
+
+def test_decoder_equals_cantools_on_random_payloads(codec: Codec) -> None:
+    """The shift-and-mask decoder gives cantools' raw values (scaled) for any payload."""
+    db = cantools.database.load_file(str(DBC_PATH))
+    rng = np.random.default_rng(2)
+    for info in codec.messages.values():
+        ct = db.get_message_by_frame_id(info.frame_id)
+        for _ in range(300):
+            data = rng.bytes(info.dlc)
+            raw = ct.decode(data, decode_choices=False, scaling=False)
+            dec = codec.decode(info.frame_id, data)
+            for s in info.signals:
+                v = dec.signals[s.name]
+                if raw[s.name] == s.na_raw:
+                    assert math.isnan(v)
+                elif not math.isnan(v):
+                    assert v == pytest.approx(raw[s.name] * s.scale + s.offset, abs=1e-9), s.name
+                else:  # rejected: must really be outside the DBC range
+                    phys = raw[s.name] * s.scale + s.offset
+                    assert not (s.minimum - s.scale / 2 <= phys <= s.maximum + s.scale / 2), s.name
