@@ -195,6 +195,13 @@ def test_unreadable_inputs_raise_clear_errors(tmp_path: Path) -> None:
     other.write_text("(1.0) can0 7FF#0102\n(1.1) can0 7FF#0102\n")
     with pytest.raises(BiroInputError, match=r"other.log: no decodable BMS_PACK"):
         read_log_telemetry(other)
+    # battery frames but no wheel speed at all: every row lacks a required value
+    codec = Codec()
+    bms = [m for m in ride_to_messages(make_ride(2.0, full=False), {}, codec) if m.arbitration_id == 0x130]
+    only = tmp_path / "bms_only.log"
+    only.write_text("".join(f"({m.timestamp:.6f}) can0 130#{m.data.hex()}\n" for m in bms))
+    with pytest.raises(BiroInputError, match=r"bms_only.log: no usable rows .*speed_mps.*required value missing"):
+        read_log_telemetry(only)
     with pytest.raises(BiroInputError, match="suffix"):
         write_ride_log(tmp_path / "x.txt", make_ride(1.0, full=False), {})
 
