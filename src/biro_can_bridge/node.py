@@ -90,7 +90,10 @@ class CanBridgeNode(Node):
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import BatteryState, FluidPressure, NavSatFix, RelativeHumidity, Temperature
 
-        from biro_interfaces.msg import GnssStatus, MotorState, RentalInfo
+        try:
+            from biro_interfaces.msg import GnssStatus, MotorState, RentalInfo
+        except ImportError as exc:  # the interface package is built by `make setup`
+            raise ValueError(f"biro_interfaces is not importable ({exc}): run `make setup`") from exc
 
         self.types = {"MotorState": MotorState, "GnssStatus": GnssStatus, "RentalInfo": RentalInfo,
                       "BatteryState": BatteryState, "FluidPressure": FluidPressure, "NavSatFix": NavSatFix,
