@@ -67,8 +67,9 @@ def test_log_replay_publishes_every_topic_with_bus_time(ros_context, tmp_path: P
     write_ride_log(path, ride, meta)
     got: dict[str, list] = {}
     listener = _listener(ros_context, got)
+    # a deep queue: a stalled machine makes one poll publish many messages, none may be dropped
     bridge = _bridge(ros_context, source="log", log_path=str(path), rate=4.0, start_delay_s=0.5,
-                     end_delay_s=0.3)
+                     end_delay_s=0.3, queue_depth=5000)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(listener)
     ex.add_node(bridge)
@@ -127,7 +128,8 @@ def test_live_virtual_bus_and_stale_diagnostics(ros_context) -> None:
     channel = f"biro-node-{os.getpid()}"
     got: dict[str, list] = {}
     listener = _listener(ros_context, got)
-    bridge = _bridge(ros_context, source="virtual", channels=[channel], diagnostics_period_s=0.2)
+    bridge = _bridge(ros_context, source="virtual", channels=[channel], diagnostics_period_s=0.2,
+                     queue_depth=5000)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(listener)
     ex.add_node(bridge)
