@@ -41,10 +41,14 @@ EXCLUSIVE: dict[str, set[str]] = {
     "road_load": {"rolling", "aero"},
     "rolling": {"road_load"},
     "aero": {"road_load"},
-    "drive_efficiency": {"motor_losses"},
-    "motor_losses": {"drive_efficiency"},
+    "drive_efficiency": {"motor_losses", "drive_map"},
+    "motor_losses": {"drive_efficiency", "drive_map"},
+    "drive_map": {"motor_losses", "drive_efficiency"},
 }
 NOT_POWER = {"battery_resistance"}
+# alternative forms of an effect a profile chooses when it is calibrated (`biro fit`), never named as a missing
+# effect: with six parameters the loss map would out-fit the two-parameter motor_losses on every ride
+FORMS = {"drive_map"}
 NEEDS = {"grade": "slope", "wind": None, "cold_road_load": "ambient_temp"}
 DELTA_BIC_MAX = -10.0
 CV_GAIN_MIN = 0.02
@@ -289,7 +293,7 @@ def judge_inputs(ride: PreparedRide, name: str) -> str:
 def candidate_names(model: Model) -> list[str]:
     out = []
     for name in CATALOG:
-        if model.has(name) or name in NOT_POWER:
+        if model.has(name) or name in NOT_POWER or name in FORMS:
             continue
         if EXCLUSIVE.get(name, set()) & set(model.names):
             continue
@@ -459,3 +463,93 @@ def diagnose(ride: PreparedRide, model: Model, add: list[tuple[str, dict[str, fl
         notes=notes,
         failures=failures(ride, power),
     )
+
+
+@dataclass
+class JointCandidate:
+    """A candidate effect judged on several rides at once (one parameter set for all of them)."""
+
+    effect: str
+    significant: bool
+    params: dict[str, float]
+    rides_judged: int
+    delta_bic: float  # summed over rides on their effective samples
+    heldout_gain: float  # 1 − held-out SSE / base SSE, fitted on the other rides' folds
+    rides_improved_heldout: int  # rides whose held-out SSE fell
+    energy_error_pct_before: dict[str, float]
+    energy_error_pct_after: dict[str, float]
+    reason: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "effect": self.effect,
+            "significant": bool(self.significant),
+            "params": {k: round(v, 6) for k, v in self.params.items()},
+            "rides_judged": self.rides_judged,
+            "delta_bic": _round(self.delta_bic),
+            "heldout_gain": _round(self.heldout_gain, 4),
+            "rides_improved_heldout": self.rides_improved_heldout,
+            "energy_error_pct_before": {k: _round(v) for k, v in self.energy_error_pct_before.items()},
+            "energy_error_pct_after": {k: _round(v) for k, v in self.energy_error_pct_after.items()},
+            "reason": self.reason,
+        }
+
+
+def diagnose_rides(
+    rides: list[tuple[str, PreparedRide]], model: Model, n_folds: int = 4, names: list[str] | None = None
+) -> list[JointCandidate]:
+    """Rank the missing effects on several rides at once: each candidate gets ONE parameter set for all rides.
+
+    Why: an effect that is real (cold tyres, a heater) must explain every ride with the same physics; one
+    that only soaks up each ride's noise needs a different value per ride and fails across rides.
+    Significance: ΔBIC summed over the rides' effective samples < −10; held out by rides (the rides are cut
+    into `n_folds` groups; fitted on the others, the effect must lower the squared error of the held-out
+    group's rides in total by ≥ 2 % and in at least two rides of three).
+    """
+    from biro_core.fit import fit_profile  # fit uses terminal_power from here
+
+    if not rides:
+        raise BiroInputError("no rides to diagnose")
+    out: list[JointCandidate] = []
+    base = {n: terminal_power(model, r.inputs) for n, r in rides}
+    sse0 = {n: float(np.sum(r.weights * (r.measured_power - base[n]) ** 2)) for n, r in rides}
+    neff = {n: effective_samples(r, r.measured_power - base[n]) for n, r in rides}
+    for name in names or candidate_names(model):
+        usable = [(n, r) for n, r in rides if not judge_inputs(r, name)]
+        params = free_params(name)
+        if not usable or not params:
+            continue
+        free = [(name, p.name) for p in params]
+        start = model.with_effect(name)
+        full = fit_profile(start, usable, free)
+        m1 = full.model
+        sse1 = {n: float(np.sum(r.weights * (r.measured_power - terminal_power(m1, r.inputs)) ** 2)) for n, r in usable}
+        n_tot = sum(neff[n] for n, _ in usable)
+        dbic = sum(neff[n] * math.log(max(sse1[n], 1e-12) / max(sse0[n], 1e-12)) for n, _ in usable)
+        dbic += len(free) * math.log(max(n_tot, 2.0))
+        folds = [usable[i :: min(n_folds, len(usable))] for i in range(min(n_folds, len(usable)))]
+        held, held0, improved = 0.0, 0.0, 0
+        for k, test in enumerate(folds):
+            train = [x for j, f in enumerate(folds) if j != k for x in f]
+            m_tr = fit_profile(start, train, free).model if train else m1
+            for n, r in test:
+                s = float(np.sum(r.weights * (r.measured_power - terminal_power(m_tr, r.inputs)) ** 2))
+                held += s
+                held0 += sse0[n]
+                improved += s < sse0[n]
+        gain = 1.0 - held / held0 if held0 > 0 else 0.0
+        sig = dbic < DELTA_BIC_MAX and gain >= CV_GAIN_MIN and 3 * improved >= 2 * len(usable)
+        why = (
+            f"one set of values explains {100 * gain:.0f} % of the held-out squared residual, better in "
+            f"{improved} of {len(usable)} held-out rides"
+        )
+        e0 = {rf.name: rf.energy_error_pct_before for rf in full.rides}
+        e1 = {rf.name: rf.energy_error_pct_after for rf in full.rides}
+        out.append(
+            JointCandidate(
+                name, sig, dict(full.values[name]), len(usable), dbic, gain, improved, e0, e1,
+                why if sig else "not supported across rides: " + why + f", ΔBIC {dbic:+.0f}",
+            )
+        )
+    out.sort(key=lambda c: (not c.significant, -c.heldout_gain))
+    return out

@@ -301,6 +301,42 @@ CATALOG: dict[str, type[Effect]] = {
 }
 
 
+class DriveMap(Effect):
+    name = "drive_map"
+    summary = (
+        "loss map of motor + inverter + gear, P_loss = c0 + c1·ω_m + c2·T_m² + k·|P_mech| while the motors "
+        "drive or recuperate (ω_m = i·v/r, T_m = F·r/i), plus the idle power of the drive system and 12 V network"
+    )
+    # Why this form: a constant efficiency charges every watt the same, but a motor's copper loss grows with
+    # torque squared, its iron/friction loss with speed, the inverter's switching loss with the current (≈ power)
+    # and its control electronics and pumps draw a constant while the motors work. Fitted on real BMW i3 trips
+    # the constant-efficiency form ran to its bounds (η_regen = 1); this one gives physical values
+    # (docs/real-data.md). Signs: P_mech = F·v, positive driving, negative recuperating; the loss is ≥ 0 in
+    # both, so it raises the power drawn while driving and lowers the power recovered while braking.
+    params = (
+        Param("gear_ratio", "-", 1.0, 0.1, 30.0, "motor revolutions per wheel revolution (BMW i3: 9.665)", fit=False),
+        Param("c0_w", "W", 0.0, 0.0, 5000.0, "constant loss while the motors work (inverter, pumps, control)"),
+        Param("c1_w_s_per_rad", "W·s/rad", 0.0, 0.0, 20.0, "speed-proportional loss per motor rad/s (iron, friction)"),
+        Param("c2_w_per_nm2", "W/(N·m)²", 0.0, 0.0, 5.0, "copper loss per squared motor torque"),
+        Param("k_power", "-", 0.05, 0.0, 0.5, "loss per watt of mechanical power, either direction (switching)"),
+        Param("idle_power_w", "W", 0.0, 0.0, 3000.0, "drive system and 12 V network while the car is on"),
+    )
+    has_drive_loss = True
+
+    def aux_power_w(self, p, st, ops):
+        return p["idle_power_w"]
+
+    def drive_loss_w(self, p, omega, torque, p_mech, ops):
+        i = p["gear_ratio"]
+        t_m = torque / i
+        return p["c0_w"] + p["c1_w_s_per_rad"] * omega * i + p["c2_w_per_nm2"] * t_m * t_m + p["k_power"] * ops.abs(
+            p_mech
+        )
+
+
+CATALOG["drive_map"] = DriveMap
+
+
 def effect_class(name: str) -> type[Effect]:
     """The catalog entry called `name`, or an error that lists the catalog."""
     try:

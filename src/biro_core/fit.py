@@ -66,9 +66,18 @@ def _rmse(ride: PreparedRide, power: np.ndarray) -> float:
 
 
 def fit_profile(
-    model: Model, rides: list[tuple[str, PreparedRide]], free: list[tuple[str, str]], progress=None
+    model: Model,
+    rides: list[tuple[str, PreparedRide]],
+    free: list[tuple[str, str]],
+    progress=None,
+    loss: str = "linear",
+    f_scale_w: float = 1000.0,
 ) -> ProfileFit:
-    """Fit the free (effect, param) pairs of `model` jointly on all rides."""
+    """Fit the free (effect, param) pairs of `model` jointly on all rides.
+
+    `loss`: scipy's least-squares loss ('linear', 'soft_l1', 'huber', 'cauchy'); a robust loss with
+    `f_scale_w` (W) limits what a few badly logged stretches (an auxiliary channel that reads 0 W
+    with the heater on, a splice) may pull on parameters that every other second agrees on."""
     if not rides:
         raise BiroInputError("no rides to fit on")
     params = [effect_class(e).param(p) for e, p in free]
@@ -94,7 +103,10 @@ def fit_profile(
             [sw * (r.measured_power - terminal_power(m, r.inputs)) for sw, (_n, r) in zip(sqrt_w, rides)]
         )
 
-    sol = least_squares(resid, x0, bounds=(lower, upper), x_scale=(upper - lower) / 10.0, diff_step=1e-4, max_nfev=200)
+    sol = least_squares(
+        resid, x0, bounds=(lower, upper), x_scale=(upper - lower) / 10.0, diff_step=1e-4, max_nfev=200,
+        loss=loss, f_scale=f_scale_w * float(np.sqrt(np.mean(np.concatenate(sqrt_w) ** 2))),
+    )
     fitted = model_for(sol.x)
     out = ProfileFit(
         values={},

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from biro_core.atmosphere import ZERO_C_K, air_density, altitude_from_pressure
+from biro_core.atmosphere import ZERO_C_K, air_density, altitude_from_pressure, pressure_at_altitude
 from biro_core.errors import BiroInputError
 from biro_core.model import RideInputs
 from biro_core.numerics import cumulative_trapezoid, sample_weights, smooth_derivative
@@ -187,6 +187,13 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
     rho = None
     if pressure is not None and temp_k is not None:
         rho = air_density(pressure, temp_k)
+    elif temp_k is not None:
+        # no barometer: the standard atmosphere's pressure at the logged elevation (sea level when none);
+        # a car at 500 m and 30 °C meets 9 % less air than the coast-down's 1.2 kg/m³
+        h = elevation if elevation is not None else np.zeros_like(t)
+        rho = air_density(pressure_at_altitude(np.clip(h, -500.0, 9000.0), temp_k), temp_k)
+        notes.append("no pressure_pa: air density from the ambient temperature and the standard pressure at "
+                     + ("elevation_m" if elevation is not None else "sea level"))
     soc = col("soc_pct")
     if soc is not None:
         available.add("soc")
