@@ -289,14 +289,16 @@ def _fig_power(
     if zoom is not None:
         sel = np.flatnonzero((tr >= zoom[0]) & (tr <= zoom[1]))
         sel = sel[plots.stride(sel.size, plots.MAX_POINTS)] if sel.size else sel
-    for y, label, color in series:
+    for i, (y, label, color) in enumerate(series):
+        z = 3 if i == 0 else 2  # the measurement on top, thin and dark, so a close model does not hide it
+        lw = 0.8 if i == 0 else 1.3
         xs, ys = plots.bin_mean_trace(x_min, y)
-        ax1.plot(xs, ys / 1000.0, lw=0.9, label=label, color=color)
+        ax1.plot(xs, ys / 1000.0, lw=lw, label=label, color=color, zorder=z)
         if sel is not None and sel.size:
-            axes[1].plot(tr[sel], y[sel] / 1000.0, lw=1.1, label=label, color=color)
+            axes[1].plot(tr[sel], y[sel] / 1000.0, lw=lw + 0.3, label=label, color=color, zorder=z)
         e = cumulative_trapezoid(np.nan_to_num(y), tr) / 3600.0
         xs, es = plots.bin_mean_trace(x_min, e)
-        ax2.plot(xs, es, lw=1.4, label=f"{label}: {e[-1]:.1f} Wh", color=color)
+        ax2.plot(xs, es, lw=lw + 0.6, label=f"{label}: {e[-1]:.1f} Wh", color=color, zorder=z)
     k = int(np.ceil(tr.size / plots.MAX_POINTS))
     dt = float(np.median(np.diff(tr))) if tr.size > 1 else 0.0
     ax1.set_ylabel("battery power, kW")
