@@ -182,3 +182,23 @@ def test_bad_parameters_are_refused_with_their_name(ros_context, tmp_path: Path)
     bad.write_text("this is not a DBC")
     with pytest.raises(ValueError, match="dbc_path"):
         _bridge(ros_context, source="virtual", channels=["x"], dbc_path=str(bad))
+
+
+def test_node_process_exits_0_at_end_of_log_and_2_on_bad_parameter(tmp_path: Path) -> None:
+    """What `biro launch --replay` relies on: the real process ends by itself, cleanly."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "ride.log"
+    n = write_ride_log(path, make_ride(1.0), {})
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "roslog"))  # domain id and LOCALHOST from conftest
+    cmd = [sys.executable, "-m", "biro_can_bridge.node", "--ros-args", "-p", "source:=log",
+           "-p", f"log_path:={path}", "-p", "rate:=0.0", "-p", "start_delay_s:=0.0", "-p", "end_delay_s:=0.1"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 0, r.stderr[-500:]
+    assert f"end of log: {n} frames, {n} decoded" in r.stderr
+    bad = [sys.executable, "-m", "biro_can_bridge.node", "--ros-args", "-p", "source:=log",
+           "-p", f"log_path:={tmp_path / 'missing.log'}"]
+    r = subprocess.run(bad, capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("can_bridge: parameter 'log_path'")
