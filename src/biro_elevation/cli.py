@@ -28,7 +28,7 @@ def run_dem(args: argparse.Namespace) -> int:
 
 
 def add_elevation_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("ride", metavar="RIDE", help="telemetry CSV (contract §1)")
+    parser.add_argument("ride", metavar="RIDE", help="telemetry CSV (contract §1), project rosbag2 bag or candump log")
     parser.add_argument(
         "--dem",
         metavar="DIR",
@@ -47,15 +47,16 @@ def run_elevation(args: argparse.Namespace) -> int:
     """Fuse the ride's elevation sources, write OUT.csv, report warnings on stderr."""
     import numpy as np
 
-    from biro_core.telemetry import read_telemetry, write_telemetry
+    from biro_core.ride import load_ride
+    from biro_core.telemetry import write_telemetry
     from biro_elevation.dem import DemSource
     from biro_elevation.fusion import fuse_ride
 
     ride = Path(args.ride)
-    if not ride.is_file():
+    if not ride.exists():
         raise BiroInputError(f"{ride}: no such file")
     dem = DemSource(args.dem) if args.dem else None
-    tel = read_telemetry(ride)
+    tel = load_ride(ride)  # telemetry CSV, project bag or candump log
     for issue in tel.issues[:20]:
         print(f"biro elevation: {ride}: skipped {issue}", file=sys.stderr)
     cols = tel.columns

@@ -54,6 +54,7 @@ class FusionConfig:
     sigma_profile_m: float = 1.5  # outside (route planner) profile error
     gate_sigma: float = 4.0  # innovation gate, in standard deviations of the innovation
     baro_gate_floor_m: float = 2.0  # baro refused only beyond this too (spikes are caught earlier)
+    gnss_reanchor_after_s: float = 60.0  # GNSS may re-anchor only this long after the last DEM/profile
     gate_reset: int = 20  # consecutive refusals after which a source is believed again
     init_slope_std: float = 0.08  # prior slope uncertainty (a steep city street)
     init_alt_std_m: float = 100.0  # prior on h and b when no source has spoken yet
@@ -117,6 +118,7 @@ class ElevationFilter:
         self.last_F = np.eye(3)
         self.last_Q = np.zeros((3, 3))
         self.stopped_s = 0.0  # time at standstill so far
+        self.last_abs_t = -math.inf  # last accepted DEM or profile sample (s)
 
     def transition(self, dt: float, ds: float) -> tuple[np.ndarray, np.ndarray]:
         c = self.cfg
@@ -174,6 +176,11 @@ class ElevationFilter:
             self.rejected_total[src] += 1
             if self.refused[src] < self.cfg.gate_reset:
                 return False
+            if src == SRC_GNSS and t is not None and t - self.last_abs_t < self.cfg.gnss_reanchor_after_s:
+                # GNSS errors last minutes (multipath): never let it overrule a DEM or profile
+                # that agreed recently — keep refusing it
+                self.refused[src] = 0
+                return False
             # the source disagrees for a long time: our state is what is wrong — widen and accept
             where = f" at t={t:.1f} s" if t is not None else ""
             self.events.append(
@@ -189,6 +196,8 @@ class ElevationFilter:
             self.rejected_total[src] -= 1
         self.refused[src] = 0
         self.accepted_total[src] += 1
+        if src in (SRC_DEM, SRC_PROFILE) and t is not None:
+            self.last_abs_t = t
         kf.update(np.array([[z]]), R=R, H=H)
         return True
 
@@ -276,6 +285,37 @@ def _col(columns: dict[str, np.ndarray], name: str) -> np.ndarray | None:
     return a if np.isfinite(a).any() else None
 
 
+def _fresh(*cols: np.ndarray) -> np.ndarray:
+    """Rows holding a *new* sample: finite and different from the previous finite row.
+
+    Logs assembled from a bus (candump, bags) repeat each sensor's last value on every row (the
+    50 Hz motor frames set the row rate): fusing a 1 Hz fix 50 times would count it 50 times.
+    """
+    n = len(cols[0])
+    ok = np.ones(n, bool)
+    for c in cols:
+        ok &= np.isfinite(c)
+    idx = np.flatnonzero(ok)
+    fresh = np.zeros(n, bool)
+    if idx.size:
+        changed = np.zeros(idx.size, bool)
+        changed[0] = True
+        for c in cols:
+            changed[1:] |= np.diff(c[idx]) != 0
+        fresh[idx[changed]] = True
+    return fresh
+
+
+def _held_note(name: str, col: np.ndarray, fresh: np.ndarray, warnings: list[str]) -> None:
+    n = int(np.isfinite(col).sum())
+    k = int(fresh.sum())
+    if n and k < 0.5 * n:
+        warnings.append(
+            f"{name}: {n - k} of {n} rows repeat the previous value (sample-and-hold log): "
+            f"only the {k} new samples fused"
+        )
+
+
 def fuse_ride(
     columns: dict[str, np.ndarray],
     dem: DemSource | None = None,
@@ -315,7 +355,10 @@ def fuse_ride(
             dist = _gnss_distance(t, lat, lon, rough)
             warnings.append("speed_mps missing: distance from the GNSS track")
         rep = S.SourceReport()
-        track_ok = S.gate_track(t, lat, lon, dist, pdop, margin_m=cfg.track_margin_m, report=rep)
+        new_fix = _fresh(lat, lon)
+        _held_note("lat_deg/lon_deg", lat, new_fix, warnings)
+        lat_n = np.where(new_fix, lat, np.nan)
+        track_ok = S.gate_track(t, lat_n, lon, dist, pdop, margin_m=cfg.track_margin_m, report=rep)
         warnings.extend(rep.messages)
     if not np.isfinite(dist).all():
         dist = np.zeros(n)
@@ -335,6 +378,9 @@ def fuse_ride(
         if temp is None:
             warnings.append("ambient_temp_c missing: barometric altitude with 15 °C standard air")
         z = S.baro_altitude(p, temp, ok)
+        new_p = _fresh(p)
+        _held_note("pressure_pa", p, new_p, warnings)
+        z = np.where(new_p, z, np.nan)
         zs[SRC_BARO], sig[SRC_BARO] = z, np.full(n, cfg.sigma_baro_m)
         meas["barometer"] = z
     else:
@@ -374,19 +420,23 @@ def fuse_ride(
             warnings.append("pdop missing: GNSS altitude weighted as acceptable (pDOP 5)")
         if lat is not None:
             sd = np.where(track_ok, sd, np.inf)
-        poor = np.isfinite(g) & ~np.isfinite(sd)
+        new_g = _fresh(g, lat, lon) if lat is not None and lon is not None else _fresh(g)
+        poor = new_g & ~np.isfinite(sd)
         if poor.any():
             k = int(np.flatnonzero(poor)[0])
             warnings.append(
                 f"GNSS: {int(poor.sum())} altitudes refused (pDOP > {cfg.gnss_max_pdop:g} or "
                 f"off-track fix), first at t={t[k]:.1f} s"
             )
+        g = np.where(new_g, g, np.nan)
         zs[SRC_GNSS], sig[SRC_GNSS] = g, sd
+        meas["gnss_all"] = g  # every new fix's altitude, refused ones included (plots)
         meas["gnss"] = np.where(np.isfinite(sd), g, np.nan)
 
     # outside profile
     e = _col(columns, "elevation_m")
     if e is not None:
+        e = np.where(_fresh(e), e, np.nan)
         zs[SRC_PROFILE], sig[SRC_PROFILE] = e, np.full(n, cfg.sigma_profile_m)
         meas["profile"] = e
 

@@ -40,6 +40,7 @@ FUSION_PARAMS: dict[str, tuple[str, float, float]] = {
     "sigma_profile_m": ("1σ of an outside elevation profile, m", 0.01, 100.0),
     "gate_sigma": ("innovation gate, standard deviations", 1.0, 100.0),
     "baro_gate_floor_m": ("barometer refused by the gate only beyond this innovation, m", 0.0, 1000.0),
+    "gnss_reanchor_after_s": ("GNSS may overrule the state only this long after the last DEM/profile, s", 0.0, 1e6),
     "gate_reset": ("consecutive refusals after which a source is believed again", 1, 100000),
     "init_slope_std": ("prior slope 1σ (and after a stop, for a possible U-turn)", 1e-4, 1.0),
     "init_alt_std_m": ("prior altitude and baro-offset 1σ, m", 1.0, 10000.0),

@@ -32,17 +32,19 @@ def plot_profiles(
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, height_ratios=[3, 2])
     m = res.measurements
     if "gnss" in m:
-        raw = np.asarray(columns.get("gnss_alt_m", m["gnss"]), float)
+        raw = np.asarray(m.get("gnss_all", m["gnss"]), float)
         refused = np.isfinite(raw) & ~np.isfinite(m["gnss"])
         ax.plot(d[refused], raw[refused], "x", ms=3, color="tab:red", alpha=0.5, label="GNSS (refused)")
         ax.plot(d, m["gnss"], ".", ms=2, color="tab:red", label="GNSS altitude")
     if "dem" in m:
         ax.plot(d, m["dem"], ".", ms=2, color="tab:green", label="DEM along GNSS track")
     if "profile" in m:
-        ax.plot(d, m["profile"], "-", lw=1, color="tab:purple", label="outside profile")
+        f = np.isfinite(m["profile"])  # lines through the samples only (held rows are NaN)
+        ax.plot(d[f], m["profile"][f], "-", lw=1, color="tab:purple", label="outside profile")
     if "barometer" in m and res.baro_offset_m is not None:
         off = float(np.nanmean(res.baro_offset_m))
-        ax.plot(d, m["barometer"] - off, "-", lw=1, color="tab:blue", label="barometer (mean offset removed)")
+        f = np.isfinite(m["barometer"])
+        ax.plot(d[f], m["barometer"][f] - off, "-", lw=1, color="tab:blue", label="barometer (mean offset removed)")
     if truth_altitude_m is not None:
         ax.plot(d, truth_altitude_m, "--", lw=1, color="grey", label="truth")
     h, hs = np.asarray(res.altitude_m), np.asarray(res.altitude_std_m)

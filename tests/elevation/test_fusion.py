@@ -235,7 +235,11 @@ def test_frozen_barometer_detected(bayreuth, drive):
     c["pressure_pa"] = p
     r = F.fuse_ride(c, bayreuth)
     assert any("frozen" in w and "t=250" in w for w in r.warnings), r.warnings
-    naive = F.fuse_ride(c, bayreuth, cfg=F.FusionConfig(frozen_baro_s=1e9))
+    # the same fault made invisible to both checks (exact repeats, held samples) by a ±0.01 Pa
+    # dither: what trusting the frozen reading costs
+    dith = p.copy()
+    dith[frozen] += 0.01 * (-1.0) ** np.arange(int(frozen.sum()))
+    naive = F.fuse_ride({**c, "pressure_pa": dith}, bayreuth)
     e = np.abs(r.slope - vd.truth_slope)[frozen]
     e_naive = np.abs(naive.slope - vd.truth_slope)[frozen]
     print(
@@ -309,3 +313,35 @@ def test_online_filter_class_matches_fuse_ride_forward():
         f.update(F.SRC_BARO, z[i], f.cfg.sigma_baro_m)
         out.append(f.slope[0])
     assert np.allclose(out, ref.slope, atol=1e-9)
+
+
+def test_sample_and_hold_log_counts_each_sample_once(drive, bayreuth):
+    """A bus log exported at the 50 Hz motor rate repeats every slower sensor's last value."""
+    vd, res = drive
+    c = vd.columns
+    t10 = c["t_s"]
+    t50 = np.arange(t10[0], t10[-1], 0.02)
+    hold = np.searchsorted(t10, t50 + 1e-9, side="right") - 1
+    cols = {"t_s": t50, "speed_mps": np.interp(t50, t10, c["speed_mps"])}
+    for k in ("pressure_pa", "ambient_temp_c"):
+        cols[k] = c[k][hold]
+    fix_rows = np.flatnonzero(np.isfinite(c["lat_deg"]))
+    last_fix = np.searchsorted(t10[fix_rows], t50 + 1e-9, side="right") - 1
+    has = last_fix >= 0
+    for k in ("lat_deg", "lon_deg", "gnss_alt_m", "pdop"):
+        a = np.full(len(t50), np.nan)
+        a[has] = c[k][fix_rows[last_fix[has]]]
+        # the garage dropout: a bus log shows "not available" again, not the old fix
+        gone = np.interp(t50, t10, np.isfinite(c[k]).astype(float)) == 0
+        a[gone & (t50 > 100)] = np.nan
+        cols[k] = a
+    r = F.fuse_ride(cols, bayreuth)
+    assert any("sample-and-hold" in w for w in r.warnings)
+    truth = np.interp(t50, t10, vd.truth_slope)
+    moving = cols["speed_mps"] > 0.05
+    e = (r.slope - truth)[moving]
+    rmse = float(np.sqrt(np.mean(e**2)))
+    cover = float(np.mean(np.abs(e) <= r.slope_std[moving]))
+    print(f"50 Hz held log: slope RMSE {rmse:.4f} (10 Hz {_score(vd, res['fusion'])[0]:.4f}), ±1σ {100 * cover:.0f} %")
+    assert rmse < 1.2 * _score(vd, res["fusion"])[0]
+    assert 0.55 <= cover <= 0.85

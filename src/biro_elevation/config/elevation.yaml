@@ -34,6 +34,8 @@ elevation:
     gate_sigma: 4.0                  # innovation gate, standard deviations
     baro_gate_floor_m: 2.0           # baro refused by the gate only beyond this innovation, m (spikes are
                                      # caught before: > 150 Pa/s + 5 Pa)
+    gnss_reanchor_after_s: 60.0      # GNSS (errors last minutes) may re-anchor the state only this long after
+                                     # the last accepted DEM/profile sample, s
     gate_reset: 20                   # consecutive refusals after which a source is believed again (re-anchor)
     frozen_baro_s: 3.0               # identical pressure readings this long = frozen sensor, s
     track_margin_m: 25.0             # a fix farther than 1.3 x wheel distance + this from the last = a jump, m
