@@ -35,6 +35,11 @@ def add_elevation_arguments(parser: argparse.ArgumentParser) -> None:
         help="folder of elevation tiles (optional: the fusion uses whatever the ride and the folder offer)",
     )
     parser.add_argument("--csv", required=True, metavar="OUT.csv", help="RIDE with altitude_m, slope, slope_std added")
+    parser.add_argument(
+        "--gpx",
+        metavar="PROFILE.gpx",
+        help="an outside elevation profile (route planner GPX with <ele>), matched to the track",
+    )
     parser.add_argument("--plot", metavar="OUT.png", help="altitude of every source and of the fusion (Fig. 9)")
     parser.add_argument(
         "--online",
@@ -62,7 +67,12 @@ def run_elevation(args: argparse.Namespace) -> int:
     cols = tel.columns
     if "t_s" not in cols or len(cols["t_s"]) == 0:
         raise BiroInputError(f"{ride}: no usable rows with t_s")
-    res = fuse_ride(cols, dem, smooth=not args.online)
+    profile = None
+    if args.gpx:
+        from biro_elevation.sources import read_gpx
+
+        profile = read_gpx(args.gpx)
+    res = fuse_ride(cols, dem, smooth=not args.online, profile=profile)
     for w in res.warnings:
         print(f"biro elevation: warning: {w}", file=sys.stderr)
     if not res.sources:

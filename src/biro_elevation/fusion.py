@@ -321,11 +321,14 @@ def fuse_ride(
     dem: DemSource | None = None,
     smooth: bool = True,
     cfg: FusionConfig | None = None,
+    profile: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> ElevationResult:
     """Altitude and slope of a ride from whatever it has (contract §5), never raising on bad data.
 
     Uses `pressure_pa` (+ `ambient_temp_c`), `lat_deg`/`lon_deg` with `dem`, `gnss_alt_m` (+ `pdop`),
-    `elevation_m` (outside profile); distance from `speed_mps` (else the GNSS track). Missing or
+    `elevation_m` (outside profile); distance from `speed_mps` (else the GNSS track). `profile`
+    (lat, lon, ele arrays, e.g. `sources.read_gpx` of a route planner's GPX) is matched to the
+    accepted GNSS fixes by nearest point along distance and fused like `elevation_m`. Missing or
     refused sources become `warnings`; a ride with none at all returns NaN altitude and an empty
     `sources` list. `smooth` runs the RTS smoother (offline); False gives the causal filter.
     """
@@ -433,10 +436,23 @@ def fuse_ride(
         meas["gnss_all"] = g  # every new fix's altitude, refused ones included (plots)
         meas["gnss"] = np.where(np.isfinite(sd), g, np.nan)
 
-    # outside profile
+    # outside profile: a column, or a GPX matched to the accepted fixes
     e = _col(columns, "elevation_m")
     if e is not None:
         e = np.where(_fresh(e), e, np.nan)
+    if profile is not None:
+        if track_ok.any():
+            m = S.match_profile(np.where(track_ok, lat, np.nan), lon, dist, *profile)
+            if not np.isfinite(m).any():
+                warnings.append("outside profile: no point within reach of the GNSS track, unused")
+            else:
+                lost = int((track_ok & ~np.isfinite(m)).sum())
+                if lost:
+                    warnings.append(f"outside profile: {lost} fixes farther than 30 m from it, unmatched")
+                e = m if e is None else np.where(np.isfinite(m), m, e)
+        else:
+            warnings.append("outside profile given but the ride has no usable GNSS track to match it: unused")
+    if e is not None:
         zs[SRC_PROFILE], sig[SRC_PROFILE] = e, np.full(n, cfg.sigma_profile_m)
         meas["profile"] = e
 

@@ -72,3 +72,22 @@ def test_elevation_cli_bad_inputs(tmp_path, capsys):
     )
     assert main(["elevation", str(ok), "--dem", str(tmp_path / "missing_dir"), "--csv", str(tmp_path / "o.csv")]) == 2
     assert "missing_dir" in capsys.readouterr().err
+
+
+def test_elevation_cli_gpx_profile(ride, tmp_path):
+    path, _dem_dir, vd = ride
+    src = read_telemetry(path)
+    c = src.columns
+    k = np.flatnonzero(np.isfinite(c["lat_deg"]))[::10]
+    h = vd.truth_altitude_m
+    pts = "".join(
+        f'<trkpt lat="{c["lat_deg"][i]:.7f}" lon="{c["lon_deg"][i]:.7f}"><ele>{h[i]:.1f}</ele></trkpt>' for i in k
+    )
+    gpx = tmp_path / "plan.gpx"
+    gpx.write_text(f'<gpx xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>{pts}</trkseg></trk></gpx>')
+    out = tmp_path / "g.csv"
+    assert main(["elevation", str(path), "--gpx", str(gpx), "--csv", str(out)]) == 0
+    got = read_telemetry(out).columns
+    moving = c["speed_mps"] > 0.05
+    assert np.sqrt(np.mean((got["slope"] - vd.truth_slope)[moving] ** 2)) < 0.005
+    assert main(["elevation", str(path), "--gpx", str(tmp_path / "none.gpx"), "--csv", str(out)]) == 2

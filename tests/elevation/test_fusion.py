@@ -290,6 +290,13 @@ def test_outside_profile_matched_from_gpx(tmp_path, bayreuth, drive):
     r = F.fuse_ride(cols, None)
     assert r.sources == ["profile"]
     assert _score(vd, r)[0] < 0.6 * _score(vd, _res["gnss"])[0]
+    # the same through fuse_ride's own matching (profile=GPX arrays), GNSS track from the ride
+    cols2 = {k: c[k] for k in ("t_s", "speed_mps", "lat_deg", "lon_deg", "pdop")}
+    r2 = F.fuse_ride(cols2, None, profile=(la, lo, el))
+    assert r2.sources == ["profile"]
+    assert _score(vd, r2)[0] < 0.6 * _score(vd, _res["gnss"])[0]
+    far = F.fuse_ride(cols2, None, profile=(la + 1.0, lo, el))  # a profile of somewhere else
+    assert far.sources == [] and any("no point within reach" in w for w in far.warnings)
 
 
 def test_gpx_unreadable(tmp_path):
