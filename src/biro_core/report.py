@@ -23,6 +23,7 @@ import numpy as np
 
 from biro_core import plots
 from biro_core.effects import effect_class
+from biro_core.errors import BiroInputError
 from biro_core.numerics import cumulative_trapezoid
 
 CSS = """
@@ -42,8 +43,15 @@ img{max-width:100%;height:auto;display:block;margin:.5em 0}
 
 
 def write_report(diagnosis: Any, path: str | Path) -> None:
-    """Write the diagnosis as one self-contained HTML file at `path`."""
-    Path(path).write_text(render_report(diagnosis), encoding="utf-8")
+    """Write the diagnosis as one self-contained HTML file at `path` (BiroInputError if it cannot)."""
+    out = Path(path)
+    if not out.resolve().parent.is_dir():
+        raise BiroInputError(f"--report {out}: the folder {out.resolve().parent} does not exist")
+    text = render_report(diagnosis)
+    try:
+        out.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise BiroInputError(f"--report {out}: cannot write ({exc.strerror or exc})") from None
 
 
 def render_report(d: Any) -> str:

@@ -192,3 +192,34 @@ def test_binned_means_recover_a_known_line() -> None:
     c, m, share = plots.binned_means(x, y, bins=12)
     assert c.size == 12 and share.sum() == pytest.approx(1.0)
     assert np.max(np.abs(m - (3.0 * c - 5.0))) < 0.2
+
+
+def test_unwritable_report_path_exits_2_with_one_line(hidden_aux_csv: Path, tmp_path: Path) -> None:
+    res = biro("diagnose", hidden_aux_csv, "--report", tmp_path / "no" / "such" / "r.html")
+    assert res.returncode == 2
+    assert "--report" in res.stderr and "does not exist" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+
+
+def test_a_short_standing_ride_still_gives_a_report(hidden_aux_csv: Path, tmp_path: Path) -> None:
+    """150 s with the speed logged as 0 throughout: no distance, no slope; the report still renders,
+    says why, and its measured energy is still the file's own V·I integral."""
+    lines = hidden_aux_csv.read_text().splitlines()
+    k = next(i for i, s in enumerate(lines) if not s.startswith("#"))
+    header = lines[k].split(",")
+    iv = header.index("speed_mps")
+    rows = []
+    for row in lines[k + 1 : k + 1 + 1500]:
+        c = row.split(",")
+        c[iv] = "0.000"
+        rows.append(",".join(c))
+    parked = tmp_path / "parked.csv"
+    parked.write_text("\n".join(lines[: k + 1] + rows) + "\n")
+    out = tmp_path / "parked.html"
+    res = biro("diagnose", parked, "--report", out)
+    assert res.returncode == 0, res.stderr
+    text = re.sub(r"\s+", " ", "".join(parse(out.read_text(encoding="utf-8")).text))
+    assert "too short to tell effects apart" in text
+    assert re.search(r"consumption, measured\s*n/a", text)
+    assert f"{measured_energy_wh(parked):.1f} Wh" in text
+    assert "grade cannot be judged" in text
