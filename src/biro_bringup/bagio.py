@@ -46,6 +46,7 @@ GRAPH_TOPICS: dict[str, str] = {
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 SPEED_TOPIC = "/biro/motor"
+RIDE_PREFIX = "/biro/"
 
 
 def msg_dirs() -> list[Path]:
@@ -78,6 +79,29 @@ def header_stamp_ns(msg: Any) -> int | None:
         return None
     ns = int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
     return ns or None
+
+
+@lru_cache(maxsize=256)
+def header_first(msgtype: str) -> bool:
+    """True when the type's first field is std_msgs/Header (its stamp then sits at CDR offset 4)."""
+    try:
+        fields = typestore().fielddefs[msgtype][1]
+    except KeyError:
+        return False
+    if not fields:
+        return False
+    _name, (kind, ref) = fields[0]
+    return getattr(kind, "name", str(kind)) == "NAME" and ref == "std_msgs/msg/Header"
+
+
+def cdr_header_stamp_ns(data: bytes | memoryview, msgtype: str) -> int | None:
+    """header.stamp of a serialized message without decoding it (None: no header, or zero)."""
+    if len(data) < 12 or not header_first(msgtype):
+        return None
+    little = data[1] == 1  # encapsulation: 0x0001 CDR_LE, 0x0000 CDR_BE
+    sec, nsec = struct.unpack_from("<iI" if little else ">iI", data, 4)
+    ns = sec * 1_000_000_000 + nsec
+    return ns if ns > 0 else None
 
 
 # ---- crash-safe MCAP ---------------------------------------------------------------------------
@@ -246,6 +270,8 @@ class RecorderConfig:
     park_time_s: float = 120.0
     flush_interval_s: float = 1.0
     preroll_s: float = 10.0  # kept while parked, written at the start of the next ride
+    time_source: str = "header"  # bag time: "header" = ride (bus) time, "receive" = arrival time
+    early_limit: int = 500  # non-ride messages held until the ride clock is known
 
 
 @dataclass
@@ -271,6 +297,9 @@ class RideRecorder:
     _still_since: int | None = None
     _parked: bool = False
     _preroll: deque = field(default_factory=deque)
+    _early: list = field(default_factory=list)
+    _ride_clock: int | None = None
+    _last_t: int = 0
     _last_flush: float = 0.0
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -305,15 +334,47 @@ class RideRecorder:
         if conn is None:
             conn = self._writer.add_connection(p.topic, p.msgtype, typestore=typestore())
             self._conns[key] = conn
-        self._writer.write(conn, p.t_ns, p.data)
+        # Bag time never goes back: streams from different publishers arrive a few ms out of
+        # order, and a bag cut by kill -9 (no index) is only readable in timestamp order. The
+        # messages keep their own header stamps; only the bag's index time is clamped.
+        t = max(p.t_ns, self._last_t)
+        self._last_t = t
+        self._writer.write(conn, t, p.data)
         self.counts[p.topic] = self.counts.get(p.topic, 0) + 1
+
+    def bag_time(self, topic: str, t_ns: int, header_ns: int | None) -> int | None:
+        """The bag timestamp of a message: with time_source "header", ride topics (/biro/*) get
+        their header stamp (bus time: a bag recorded from a 20x replay then replays at ride pace)
+        and others the ride clock (latest ride stamp); None = hold it, the ride clock is unknown."""
+        if self.config.time_source != "header":
+            return t_ns
+        ride = topic.startswith(RIDE_PREFIX)
+        if ride and header_ns:
+            self._ride_clock = header_ns if self._ride_clock is None else max(self._ride_clock, header_ns)
+            return header_ns
+        if self._ride_clock is None and ride:
+            return t_ns  # ride data without a stamp: never held back
+        return self._ride_clock
 
     def on_message(self, topic: str, msgtype: str, data: bytes, t_ns: int, speed_mps: float | None = None,
                    header_ns: int | None = None) -> None:
-        """Record one serialized (CDR) message received at `t_ns`. For /biro/motor pass its
-        vehicle_speed_mps and header stamp: they drive the ride splitting."""
-        p = _Pending(topic, msgtype, bytes(data), t_ns)
-        clock = header_ns or t_ns
+        """Record one serialized (CDR) message received at `t_ns` (node clock) with its header
+        stamp `header_ns` (None if it has none); for /biro/motor also its vehicle_speed_mps,
+        which drives the ride splitting."""
+        t_bag = self.bag_time(topic, t_ns, header_ns)
+        if t_bag is None:
+            if len(self._early) < self.config.early_limit:
+                self._early.append(_Pending(topic, msgtype, bytes(data), t_ns))
+            else:
+                self.dropped += 1
+            return
+        if self._early:
+            early, self._early = self._early, []
+            for e in early:
+                self.on_message(e.topic, e.msgtype, e.data, t_bag)
+        p = _Pending(topic, msgtype, bytes(data), t_bag)
+        t_ns = t_bag
+        clock = t_bag
         if speed_mps is not None:
             if speed_mps < self.config.park_speed_mps:
                 if self._still_since is None:
@@ -348,7 +409,15 @@ class RideRecorder:
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        """Close the current bag (full MCAP summary and final metadata.yaml)."""
+        """Close the current bag (full MCAP summary and final metadata.yaml). Messages still held
+        for want of a ride clock are written with their arrival time first."""
+        if self._early:
+            early, self._early = self._early, []
+            if self._writer is None and not self._parked:
+                self._open(early[0].t_ns)
+            if self._writer is not None:
+                for e in early:
+                    self._write(e)
         if self._writer is not None:
             w, self._writer = self._writer, None
             w.close()

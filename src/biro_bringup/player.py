@@ -48,6 +48,8 @@ class PlayerNode(Node):
         self.publish_clock = declare(self, "publish_clock", True, "publish bag time on /clock")
         self.start_delay = declare(self, "start_delay_s", 1.0, "wait for subscribers before the first message",
                                    min_value=0.0, max_value=60.0)
+        self.max_gap_ns = 1e9 * declare(self, "max_gap_s", 300.0, "bag-time gaps longer than this are skipped",
+                                        min_value=0.0, max_value=1e9)
         self.wait_subs = declare(self, "wait_subscribers_s", 10.0, "then wait up to this for a first subscriber",
                                  min_value=0.0, max_value=600.0)
         self.finished = False
@@ -61,7 +63,9 @@ class PlayerNode(Node):
 
         self.reader = AnyReader([Path(bag)], default_typestore=typestore())
         self.reader.open()
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        depth = declare(self, "queue_depth", 5000, "publisher queue per topic (reliable, keep last)",
+                        min_value=10, max_value=100000)
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.pubs: dict[int, Any] = {}
         for conn in self.reader.connections:
             try:
@@ -105,6 +109,9 @@ class PlayerNode(Node):
                 pub.publish(bytes(raw))
                 self.sent += 1
             self.pending = next(self.messages, None)
+            if self.pending is not None and self.pending[1] - t_ns > self.max_gap_ns:
+                # e.g. a bag of two rides: do not wait through the parked hours in between
+                self.replay.t_first += self.pending[1] - t_ns - int(self.max_gap_ns)
         if not sent_clock and self.clock_pub is not None:
             self._send_clock(self.replay.bag_time(now))
 

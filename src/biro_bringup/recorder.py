@@ -9,15 +9,17 @@ typestore knows) are recorded too.
 from __future__ import annotations
 
 import importlib
+import struct
 import sys
 from pathlib import Path
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from biro_bringup import diagnostics as diag
-from biro_bringup.bagio import GRAPH_TOPICS, SPEED_TOPIC, RecorderConfig, RideRecorder, header_stamp_ns, typestore
+from biro_bringup.bagio import GRAPH_TOPICS, SPEED_TOPIC, RecorderConfig, RideRecorder, cdr_header_stamp_ns, typestore
 from biro_bringup.noderunner import run_node
 from biro_bringup.params import declare
 
@@ -44,20 +46,27 @@ class RecorderNode(Node):
                                      min_value=0.0, max_value=60.0),
             preroll_s=declare(self, "preroll_s", 10.0, "parked data kept for the start of the next ride",
                               min_value=0.0, max_value=600.0),
+            time_source=declare(self, "time_source", "header", "bag time: header (ride/bus time) or receive",
+                                choices=["header", "receive"]),
         )
         self.discover = declare(self, "discover_topics", True, "also record other topics that appear")
         self.rec = RideRecorder(cfg, log=self.get_logger().info)
         self.store = typestore()
-        self.qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        depth = declare(self, "queue_depth", 5000, "subscription queue per topic (a stalled recorder loses "
+                        "nothing until it is full)", min_value=10, max_value=100000)
+        self.qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.subs: dict[str, Any] = {}
         self.errors = 0
         self.last_error = ""
         for topic, msgtype in GRAPH_TOPICS.items():
             self._subscribe(topic, msgtype)
-        self.create_timer(max(cfg.flush_interval_s, 0.05), self._flush)
-        self.create_timer(2.0, self._discover)
+        # Wall-clock timers even with use_sim_time: a 20x /clock would otherwise flush (fsync) and
+        # query the graph 20x as often, stall the callbacks and overflow the subscription queues.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(max(cfg.flush_interval_s, 0.05), self._flush, clock=steady)
+        self.create_timer(2.0, self._discover, clock=steady)
         self.diag_pub = self.create_publisher(diag_type(), "/diagnostics", 10)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
 
     def _subscribe(self, topic: str, msgtype: str) -> None:
         try:
@@ -70,11 +79,14 @@ class RecorderNode(Node):
 
     def _on_raw(self, topic: str, msgtype: str, data: bytes) -> None:
         t_ns = self.get_clock().now().nanoseconds
-        speed = header = None
+        speed = None
+        try:
+            header = cdr_header_stamp_ns(data, msgtype)
+        except struct.error:
+            header = None
         if topic == SPEED_TOPIC:
             try:
-                msg = self.store.deserialize_cdr(data, msgtype)
-                speed, header = float(msg.vehicle_speed_mps), header_stamp_ns(msg)
+                speed = float(self.store.deserialize_cdr(data, msgtype).vehicle_speed_mps)
             except Exception as exc:  # a garbled message is still recorded, just not used for splitting
                 self._error(f"{topic}: cannot decode for the speed ({exc})")
         try:

@@ -119,11 +119,52 @@ def test_bag_readable_after_kill_9(tmp_path: Path) -> None:
         assert r.deserialize(msgs[-1][2], msgs[-1][0].msgtype).vehicle_speed_mps == 3.0
 
 
+def test_bag_time_is_ride_time_for_all_topics(tmp_path: Path) -> None:
+    """A 20x replay: messages arrive 20x faster than their bus stamps advance; diagnostics carry
+    wall-clock time. The bag must span the ride's bus time, diagnostics placed on the ride clock."""
+    rec = RideRecorder(RecorderConfig(tmp_path, flush_interval_s=60), log=lambda t: None)
+    wall0 = 1_800_000_000 * 10**9
+    diag = b"\x00\x01\x00\x00" + bytes(40)
+    rec.on_message("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", diag, wall0, header_ns=wall0)  # held
+    for i in range(100):
+        t_bus = int((T0 + i * 0.02) * 1e9)
+        rec.on_message("/biro/motor", "biro_interfaces/msg/MotorState", _motor(T0 + i * 0.02, 3.0),
+                       wall0 + i * 1_000_000, speed_mps=3.0, header_ns=t_bus)
+        if i == 50:
+            rec.on_message("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", diag, wall0 + i * 10**6,
+                           header_ns=wall0 + i * 10**6)
+    rec.close()
+    with AnyReader(rec.bags, default_typestore=typestore()) as r:
+        got = [(c.topic, t) for c, t, _ in r.messages()]
+        assert r.duration == int(99 * 0.02 * 1e9) + 1
+    diag_times = [t for topic, t in got if topic == "/diagnostics"]
+    assert diag_times == [int(T0 * 1e9), int((T0 + 50 * 0.02) * 1e9)]
+
+
+def test_unclosed_bag_with_out_of_order_stamps_is_readable(tmp_path: Path) -> None:
+    """Streams arrive a few ms out of order; a bag cut before close (no index) must still read."""
+    rec = RideRecorder(RecorderConfig(tmp_path, flush_interval_s=0.0), log=lambda t: None)
+    for i in range(40):
+        t = T0 + i * 0.02 + (0.005 if i % 2 else 0.0) - (0.012 if i % 3 == 0 else 0.0)
+        rec.on_message("/biro/motor", "biro_interfaces/msg/MotorState", _motor(t, 2.0), 0, speed_mps=2.0,
+                       header_ns=int(t * 1e9))
+    # no close(): what a kill -9 leaves
+    with AnyReader(rec.bags, default_typestore=typestore()) as r:
+        msgs = list(r.messages())
+        times = [t for _, t, _ in msgs]
+        stamps = [r.deserialize(raw, c.msgtype).header.stamp for c, _, raw in msgs]
+    assert len(msgs) == 40 and times == sorted(times)
+    got = [s.sec * 10**9 + s.nanosec for s in stamps][:3]
+    want = [(T0 - 0.012) * 1e9, (T0 + 0.025) * 1e9, (T0 + 0.04) * 1e9]  # message stamps untouched
+    assert all(abs(g - w) < 1e3 for g, w in zip(got, want, strict=True))
+
+
 def test_repair_truncated_mcap(tmp_path: Path) -> None:
     rec = RideRecorder(RecorderConfig(tmp_path, flush_interval_s=0.0), log=lambda t: None)
     for i in range(50):
         t = T0 + i * 0.02
-        rec.on_message("/biro/motor", "biro_interfaces/msg/MotorState", _motor(t, 2.0), int(t * 1e9), speed_mps=2.0)
+        rec.on_message("/biro/motor", "biro_interfaces/msg/MotorState", _motor(t, 2.0), int(t * 1e9), speed_mps=2.0,
+                       header_ns=int(t * 1e9))
     bag = rec.bags[0]
     mcap = next(bag.glob("*.mcap"))
     size = mcap.stat().st_size

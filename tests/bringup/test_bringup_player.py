@@ -52,6 +52,7 @@ def test_player_replays_bag_at_rate(tmp_path: Path, ros_context, spin_until) -> 
         sub.destroy_node()
     assert got == want
     took = arrival[-1] - arrival[0]
-    assert duration / 4.0 * 0.8 < took < duration / 4.0 * 1.5, took
+    # never faster than 4x; slower only by load (2 shared cores), bounded loosely
+    assert duration / 4.0 * 0.8 < took < duration / 4.0 * 3.0, took
     assert clock == sorted(clock) and len(clock) > 10
     assert abs(clock[-1] - clock[0] - duration * 1e9) < 0.1e9

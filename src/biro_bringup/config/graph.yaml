@@ -26,6 +26,8 @@ nodes:
   - name: can_bridge
     module: biro_can_bridge.node
     params: ../../biro_can_bridge/config/can_bridge.yaml   # the CAN engineer's documented file
+    parameters:
+      queue_depth: 5000               # reliable KEEP_LAST: ~2 s of a 20x replay if a reader stalls
     required: true
     role: can_source                  # started with source=log at --rate when --replay LOG
   - name: elevation

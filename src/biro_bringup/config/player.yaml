@@ -5,3 +5,5 @@ bag_player:
     rate: 1.0
     publish_clock: true
     start_delay_s: 1.0           # wait for subscribers to be discovered before the first message
+    wait_subscribers_s: 10.0     # then wait up to this for a first subscriber
+    max_gap_s: 300.0             # skip bag-time gaps longer than this (e.g. between two rides)
