@@ -103,6 +103,7 @@ class CrewRow:
     cell_energy_j: float
     parts: dict[str, float]
     recuperated_j: float
+    modifiers: dict[str, float] = field(default_factory=dict)  # leave-one-out, J
     cumulative_t_s: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     cumulative_distance_m: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     cumulative_energy_j: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
@@ -151,6 +152,8 @@ class CrewStudy:
                 d[f"{name}_wh"] = r.parts.get(name, 0.0) / 3600.0
             for name in self.part_names():
                 d[f"{name}_share"] = r.share(name)
+            for name, e in r.modifiers.items():
+                d[f"{name}_with_minus_without_wh"] = e / 3600.0
             out.append(d)
         return out
 
@@ -161,18 +164,23 @@ def crew_mass_study(
     lossless: bool = False,
     model: Model | None = None,
     soc0: float = 0.8,
+    effects: Sequence[tuple[str, dict[str, float]]] = (),
 ) -> CrewStudy:
     """Drive `cycle` (a name for `load_cycle` or a Cycle) with the PID driver once per crew mass.
 
     The vehicle is the profile's 369 kg plus the crew (369 / 449 / 529 kg for the defaults); the car
     is the default model, or the paper's lossless model (Fig. 4, maximum recuperation) with
-    `lossless`. Each row's breakdown is of the simulated ride through the same model."""
+    `lossless`, plus `effects` ((name, values) pairs, e.g. a wind or extra mass whose leave-one-out
+    contribution is then reported per row). Each row's breakdown is of the simulated ride through
+    the same model."""
     from biro_core.cycles import load_cycle
     from biro_core.simulate import simulate
 
     cyc = load_cycle(cycle) if isinstance(cycle, str) else cycle
     if model is None:
         model = lossless_model() if lossless else default_model()
+    for name, values in effects:
+        model = model.with_effect(name, values)
     rows = []
     notes = list(getattr(cyc, "notes", []) or [])
     for crew in masses:
@@ -186,12 +194,13 @@ def crew_mass_study(
         rows.append(
             CrewRow(
                 crew_mass_kg=float(crew),
-                total_mass_kg=model.vehicle_mass + float(crew),
+                total_mass_kg=float(np.mean(np.asarray(sim.evaluation.point.mass_kg, dtype=float))),
                 distance_m=float(sim.distance[-1]),
                 terminal_energy_j=bd["terminal_energy_j"],
                 cell_energy_j=bd["cell_energy_j"],
                 parts=bd["parts"],
                 recuperated_j=bd["recuperated_j"],
+                modifiers=bd["modifiers"],
                 cumulative_t_s=sim.t_s,
                 cumulative_distance_m=sim.distance,
                 cumulative_energy_j=cumulative_trapezoid(ev.battery_power, sim.t_s),

@@ -160,3 +160,27 @@ def test_cli_bad_input_exits_2_with_one_line(args: list[str], needle: str) -> No
     assert res.returncode == 2
     assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert "Traceback" not in res.stderr
+
+
+def test_extra_mass_is_crew_mass_by_another_name() -> None:
+    """80 kg of extra_mass with no crew drives exactly like an 80 kg crew (same total mass), and
+    its leave-one-out contribution is close to what the 80 kg crew costs in the study."""
+    crew = crew_mass_study("ece15", masses=(0.0, 80.0))
+    extra = crew_mass_study("ece15", masses=(0.0,), effects=[("extra_mass", {"mass_kg": 80.0})])
+    assert extra.rows[0].total_mass_kg == 449.0
+    assert extra.rows[0].terminal_energy_j == pytest.approx(crew.rows[1].terminal_energy_j, rel=1e-9)
+    cost_of_crew = crew.rows[1].terminal_energy_j - crew.rows[0].terminal_energy_j
+    # leave-one-out is on the heavy car's trace; the study drives each mass on its own (the driver
+    # lags a heavier car slightly), so the two agree closely, not exactly
+    assert extra.rows[0].modifiers["extra_mass"] == pytest.approx(cost_of_crew, rel=0.03)
+
+
+def test_cli_effect_option_prints_the_modifier(tmp_path: Path) -> None:
+    out_csv = tmp_path / "w.csv"
+    res = biro("breakdown", "--cycle", "ece15", "--crew", "80", "--effect", "wind:speed_mps=4", "--csv", out_csv)
+    assert res.returncode == 0, res.stderr
+    assert "wind (±)" in res.stdout
+    row = next(csv.DictReader(out_csv.open()))
+    assert float(row["wind_with_minus_without_wh"]) > 0.0  # a 4 m/s headwind costs energy
+    res = biro("breakdown", "--cycle", "ece15", "--effect", "wind:speed_mps=99")
+    assert res.returncode == 2 and "outside" in res.stderr

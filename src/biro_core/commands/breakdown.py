@@ -25,6 +25,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KG",
         help="crew masses to compare (default 0 80 160: 369 / 449 / 529 kg in total)",
     )
+    parser.add_argument(
+        "--effect",
+        action="append",
+        default=[],
+        metavar="EFFECT[:param=value,...]",
+        help="add an effect to the car (e.g. wind:speed_mps=4); modifiers are shown with minus without",
+    )
     parser.add_argument("--csv", metavar="OUT.csv", help="write the table (one row per crew mass)")
     parser.add_argument("--plot", metavar="OUT.png", help="write the figure (stacked bars, cumulative energy)")
 
@@ -39,7 +46,12 @@ def run(args: argparse.Namespace) -> int:
     for opt, path in (("--csv", args.csv), ("--plot", args.plot)):
         if path and not Path(path).resolve().parent.is_dir():
             raise BiroInputError(f"{opt} {path}: the folder does not exist")
-    study = crew_mass_study(args.cycle, masses=args.crew, lossless=args.lossless)
+    from biro_core.effects import parse_effect_spec
+
+    specs = [parse_effect_spec(text) for text in args.effect]
+    study = crew_mass_study(
+        args.cycle, masses=args.crew, lossless=args.lossless, effects=[(s.name, s.values) for s in specs]
+    )
     print(format_study(study))
     if args.csv:
         rows = study.table()
@@ -70,6 +82,12 @@ def format_study(study) -> str:
     lines.append(f"{'= cells':<16}" + "".join(f"{r.cell_energy_j / 3600:>20.2f}" for r in study.rows))
     lines.append(f"{'battery (V·I)':<16}" + "".join(f"{r.terminal_energy_j / 3600:>20.2f}" for r in study.rows))
     lines.append(f"{'recuperated':<16}" + "".join(f"{r.recuperated_j / 3600:>20.2f}" for r in study.rows))
+    for name in study.rows[0].modifiers if study.rows else []:
+        lines.append(
+            f"{name + ' (±)':<16}"
+            + "".join(f"{r.modifiers.get(name, 0.0) / 3600:>20.2f}" for r in study.rows)
+            + "   battery energy with it minus without, same trace"
+        )
     lines += [
         "",
         "crew mass study",
