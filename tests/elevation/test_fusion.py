@@ -352,3 +352,21 @@ def test_sample_and_hold_log_counts_each_sample_once(drive, bayreuth):
     print(f"50 Hz held log: slope RMSE {rmse:.4f} (10 Hz {_score(vd, res['fusion'])[0]:.4f}), ±1σ {100 * cover:.0f} %")
     assert rmse < 1.2 * _score(vd, res["fusion"])[0]
     assert 0.55 <= cover <= 0.85
+
+
+def test_clock_jump_and_nan_cells_degrade_gracefully():
+    cols, h, _x = straight_ride(slope=0.04, length=1200.0)
+    ref = F.fuse_ride(cols, None)
+    c = {k: v.copy() for k, v in cols.items()}
+    n = len(c["t_s"])
+    c["t_s"][n // 2 :] += 3600.0  # the logger's clock jumps an hour forward while driving
+    rng = np.random.default_rng(5)
+    for k in ("pressure_pa", "ambient_temp_c", "speed_mps"):
+        c[k][rng.random(n) < 0.05] = np.nan  # 5 % empty cells
+    r = F.fuse_ride(c, None)
+    assert any("gap" in w and "3600" in w for w in r.warnings), r.warnings
+    # the jump adds at most max_dt_s of travel, not 36 km
+    assert r.distance_m[-1] - ref.distance_m[-1] < 10.0 * F.FusionConfig().max_dt_s + 1.0
+    mid = slice(n // 5, -n // 5)
+    assert np.sqrt(np.mean((r.slope[mid] - 0.04) ** 2)) < 0.003
+    assert np.isfinite(r.slope).all() and np.isfinite(r.altitude_m).all()

@@ -90,3 +90,23 @@ def test_online_clock_jump_back_resets():
     on.on_pressure(10.0, 98_000.0)  # a new replay started
     assert on.resets == 1 and math.isclose(on.dist, 0.0)
     assert all(h.level != ERROR or "timeout" in h.message for h in on.health(10.0))
+
+
+def test_online_gnss_jump_refused(bayreuth):
+    vd = virtual_drive(bayreuth, seed=0)
+    c = dict(vd.columns)
+    lat = c["lat_deg"].copy()
+    jump = (c["t_s"] > 200) & (c["t_s"] < 206)
+    lat[jump] += 400 / 111_195
+    c["lat_deg"] = lat
+    vd2 = type(vd)(c, vd.truth_altitude_m, vd.truth_slope, vd.truth_distance_m)
+    on, est = replay(vd2, bayreuth, stop_at=204.0)
+    assert on.counts["track_jumps"] == 1
+    h = {x.name: x for x in on.health()}
+    assert h["elevation: gnss"].level == WARN and "jumped" in h["elevation: gnss"].message
+    _on2, est2 = replay(vd2, bayreuth, stop_at=300.0)
+    _on3, clean = replay(vd, bayreuth, stop_at=300.0)
+    win = (vd.columns["t_s"] > 195) & (vd.columns["t_s"] < 300)
+    err = np.abs(est2 - vd.truth_slope)[win]
+    err_clean = np.abs(clean - vd.truth_slope)[win]
+    assert err.max() < err_clean.max() + 0.005  # no cliff from the jumped fixes
