@@ -222,8 +222,12 @@ class LiveEstimator:
         for name in ("measured_energy_j", "modeled_energy_j", "distance_m"):
             if not math.isfinite(getattr(saved, name)) or abs(getattr(saved, name)) > 1e10:
                 problems.append(f"{name} {getattr(saved, name)!r} not plausible")
-        if now_t is not None and math.isfinite(saved.t_last) and not (0 <= now_t - saved.t_last <= max_age_s):
-            problems.append(f"saved {now_t - saved.t_last:.0f} s before now (limit {max_age_s:.0f} s)")
+        if now_t is not None and math.isfinite(saved.t_last):
+            age = now_t - saved.t_last
+            if age < 0:
+                problems.append(f"it ends {-age:.0f} s after the first sample (another ride, or the clock went back)")
+            elif age > max_age_s:
+                problems.append(f"it is {age:.0f} s old (limit {max_age_s:.0f} s)")
         if problems:
             return "saved state rejected: " + "; ".join(problems)
         self.counters = saved
