@@ -338,15 +338,22 @@ def worst_window(d: Any, width_s: float = 120.0) -> tuple[float, float] | None:
     return a, min(span, a + width_s)
 
 
+def _power_scale(values: np.ndarray) -> tuple[float, str]:
+    """W for a residual of a small car, kW once it runs into kilowatts (keeps tick labels short)."""
+    big = float(np.nanpercentile(np.abs(values), 99.5)) if np.isfinite(values).any() else 0.0
+    return (1000.0, "kW") if big >= 2000.0 else (1.0, "W")
+
+
 def _fig_residual_time(tr: np.ndarray, distance: np.ndarray, resid: np.ndarray) -> bytes:
     fig, (ax1, ax2) = plots.new_figure(11.0, 3.2, 1, 2)
+    scale, unit = _power_scale(resid)
     for ax, x, xlabel in ((ax1, tr / 60.0, "time, min"), (ax2, (distance - distance[0]) / 1000.0, "distance, km")):
         order = np.argsort(x, kind="stable")
         xs, ys = plots.bin_mean_trace(x[order], resid[order])
-        ax.plot(xs, ys, lw=0.8, color=plots.COLORS["residual"])
+        ax.plot(xs, ys / scale, lw=0.8, color=plots.COLORS["residual"])
         ax.axhline(0, color="#444", lw=0.8)
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("residual, W")
+        ax.set_ylabel(f"residual, {unit}")
         ax.grid(alpha=0.3)
     ax1.set_title("residual over time")
     ax2.set_title("residual over distance")
@@ -406,14 +413,24 @@ def _fig_residual_inputs(d: Any, resid: np.ndarray) -> tuple[bytes | None, list[
     fig, axes = plots.new_figure(11.0, 2.9 * rows, rows, cols)
     w = d.ride.weights
     idx = plots.stride(resid.size)
-    lim = np.nanpercentile(np.abs(resid), 99.5) * 1.2 if resid.size else 1.0
+    scale, unit = _power_scale(resid)
+    lim = np.nanpercentile(np.abs(resid), 99.5) * 1.2 / scale if resid.size else 1.0
     for ax, (_key, label, x) in zip(axes, found):
-        ax.scatter(x[idx], resid[idx], s=3, alpha=0.25, color=plots.COLORS["residual"], linewidths=0)
-        c, m, _share = plots.binned_means(x, resid, w)
-        ax.plot(c, m, "o-", color=plots.COLORS["bins"], ms=4, lw=1.5, label="bin mean")
+        # bins and x-limits over the central 99 % of the samples: one GNSS or slope outlier must not
+        # squeeze the whole cloud into one bin (the outliers stay in the scatter, just off-axis)
+        lo, hi = np.nanpercentile(x, [0.5, 99.5])
+        if hi <= lo:
+            lo, hi = float(np.nanmin(x)), float(np.nanmax(x))
+        ax.scatter(x[idx], resid[idx] / scale, s=3, alpha=0.25, color=plots.COLORS["residual"], linewidths=0)
+        inside = (x >= lo) & (x <= hi)
+        c, m, _share = plots.binned_means(x[inside], resid[inside], w[inside])
+        ax.plot(c, m / scale, "o-", color=plots.COLORS["bins"], ms=4, lw=1.5, label="bin mean")
         ax.axhline(0, color="#444", lw=0.8)
         ax.set_xlabel(label)
-        ax.set_ylabel("residual, W")
+        ax.set_ylabel(f"residual, {unit}")
+        if hi > lo:
+            pad = 0.03 * (hi - lo)
+            ax.set_xlim(lo - pad, hi + pad)
         if lim > 0:
             ax.set_ylim(-lim, lim)
         ax.grid(alpha=0.3)
