@@ -88,8 +88,18 @@ class ElevationNode(Node):
             except BiroInputError as exc:  # missing folder: run on, say so on /diagnostics
                 self.dem_error = str(exc)
                 self.get_logger().error(f"parameter 'dem_dir': {exc}; running without DEM")
+        self.profile_error = ""
+        tracker = None
+        if p["profile_gpx"]:
+            from biro_elevation.sources import ProfileTracker, read_gpx
+
+            try:
+                tracker = ProfileTracker(*read_gpx(p["profile_gpx"]))
+            except BiroInputError as exc:
+                self.profile_error = str(exc)
+                self.get_logger().error(f"parameter 'profile_gpx': {exc}; running without it")
         to = Timeouts(p["baro_timeout_s"], p["fix_timeout_s"], p["motor_timeout_s"], p["source_window_s"])
-        self.core = OnlineElevation(cfg, dem, to)
+        self.core = OnlineElevation(cfg, dem, to, profile=tracker)
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import FluidPressure, NavSatFix, NavSatStatus, Temperature
 
@@ -120,6 +130,9 @@ class ElevationNode(Node):
         d = declare
         p = {
             "dem_dir": d(self, "dem_dir", "", "folder of SRTM .hgt/.hgt.zip and GeoTIFF tiles; empty: no DEM"),
+            "profile_gpx": d(
+                self, "profile_gpx", "", "an outside elevation profile (route planner GPX with <ele>); empty: none"
+            ),
             "dem_cache_mb": d(
                 self,
                 "dem_cache_mb",
@@ -240,6 +253,10 @@ class ElevationNode(Node):
         if self.dem_error:
             statuses = [s for s in statuses if s.name != "elevation: dem"]
             statuses.append(diag.status("elevation: dem", diag.WARN, self.dem_error, hardware_id="biro_elevation"))
+        if self.profile_error:
+            statuses.append(
+                diag.status("elevation: profile", diag.WARN, self.profile_error, hardware_id="biro_elevation")
+            )
         statuses.append(
             diag.status(
                 "elevation: output",

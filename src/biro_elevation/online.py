@@ -60,9 +60,16 @@ class Health:
 class OnlineElevation:
     """Feed it `on_*` events (bus time t in s); read `estimate()` and `health(t)`."""
 
-    def __init__(self, cfg: FusionConfig | None = None, dem=None, timeouts: Timeouts | None = None):
+    def __init__(
+        self,
+        cfg: FusionConfig | None = None,
+        dem=None,
+        timeouts: Timeouts | None = None,
+        profile: S.ProfileTracker | None = None,
+    ):
         self.cfg = cfg or FusionConfig()
         self.dem = dem
+        self.profile = profile  # an outside profile (route planner GPX), matched at every accepted fix
         self.to = timeouts or Timeouts()
         self.reset("start")
         self.resets = 0
@@ -97,6 +104,8 @@ class OnlineElevation:
             "late": 0,
         }
         self.dem_missing_tile: str | None = None
+        if getattr(self, "profile", None) is not None:
+            self.profile.pos = None  # re-search the whole profile after a reset
         self.last_reset_reason = why
         self.t_latest = -math.inf
 
@@ -245,6 +254,10 @@ class OnlineElevation:
             else:
                 self.counts["dem_missing"] += 1
                 self.dem_missing_tile = f"{D.tile_name(lat, lon)} ({D.REASONS[int(reason[0])]})"
+        if self.profile is not None:
+            z = self.profile.match(lat, lon, self.dist)
+            if math.isfinite(z) and self.f.update(SRC_PROFILE, z, self.cfg.sigma_profile_m, t):
+                self.last_used[SRC_PROFILE] = t
         sd_g = float(S.gnss_sigma(np.array([pdop]), 1, self.cfg.gnss_base_m, self.cfg.gnss_max_pdop)[0])
         if not math.isfinite(sd_g):
             self.counts["gnss_poor"] += 1

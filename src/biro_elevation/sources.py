@@ -331,3 +331,50 @@ def match_profile(
             c = cand[k]
             out[i] = pele[c] + u[k] * (pele[c + 1] - pele[c])
     return out
+
+
+class ProfileTracker:
+    """Online twin of `match_profile`: follows the ride along an outside profile fix by fix.
+
+    The first fix searches the whole profile; later ones only within `window_m` of the last
+    matched position plus the distance travelled since, so an out-and-back profile does not jump
+    to the other leg and a scale error of the wheel distance does not accumulate.
+    """
+
+    def __init__(
+        self, lat: np.ndarray, lon: np.ndarray, ele: np.ndarray, window_m: float = 150.0, max_offset_m: float = 30.0
+    ):
+        ok = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(ele)
+        if ok.sum() < 2:
+            raise BiroInputError("outside profile: fewer than two points with lat, lon and ele")
+        self.lat0, self.lon0 = float(lat[ok][0]), float(lon[ok][0])
+        self.px, self.py = local_xy(lat[ok], lon[ok], self.lat0, self.lon0)
+        self.ele = np.asarray(ele[ok], float)
+        self.pd = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(self.px), np.diff(self.py)))])
+        self.window_m = window_m
+        self.max_offset_m = max_offset_m
+        self.pos: float | None = None  # last matched position along the profile (m)
+        self.dist_at_pos = 0.0
+
+    def match(self, lat: float, lon: float, dist_m: float) -> float:
+        """Profile elevation (m) at the fix, NaN if no segment within max_offset_m."""
+        tx, ty = local_xy(np.array([lat]), np.array([lon]), self.lat0, self.lon0)
+        if self.pos is None:
+            cand = np.arange(len(self.pd) - 1)
+        else:
+            expect = self.pos + max(dist_m - self.dist_at_pos, 0.0)
+            cand = np.flatnonzero((self.pd[:-1] <= expect + self.window_m) & (self.pd[1:] >= expect - self.window_m))
+            if cand.size == 0:
+                return math.nan
+        ax, ay = self.px[cand], self.py[cand]
+        vx, vy = self.px[cand + 1] - ax, self.py[cand + 1] - ay
+        L2 = np.maximum(vx * vx + vy * vy, 1e-9)
+        u = np.clip(((tx[0] - ax) * vx + (ty[0] - ay) * vy) / L2, 0.0, 1.0)
+        d2 = (ax + u * vx - tx[0]) ** 2 + (ay + u * vy - ty[0]) ** 2
+        k = int(np.argmin(d2))
+        if d2[k] > self.max_offset_m**2:
+            return math.nan
+        c = int(cand[k])
+        self.pos = float(self.pd[c] + u[k] * (self.pd[c + 1] - self.pd[c]))
+        self.dist_at_pos = dist_m
+        return float(self.ele[c] + u[k] * (self.ele[c + 1] - self.ele[c]))

@@ -22,10 +22,18 @@ def bayreuth():
     return DemSource(d / "dem")
 
 
-def replay(vd, dem, stop_at: float | None = None, freeze=None, drop_fix_after: float | None = None):
+def replay(
+    vd,
+    dem,
+    stop_at: float | None = None,
+    freeze=None,
+    drop_fix_after: float | None = None,
+    profile=None,
+    baro: bool = True,
+):
     """Feed the ride's rows as the node's topics would arrive; estimate after each baro sample."""
     c = vd.columns
-    on = OnlineElevation(dem=dem)
+    on = OnlineElevation(dem=dem, profile=profile)
     est = np.full(len(c["t_s"]), np.nan)
     masks = np.zeros(len(c["t_s"]), int)
     for i, t in enumerate(c["t_s"]):
@@ -38,7 +46,8 @@ def replay(vd, dem, stop_at: float | None = None, freeze=None, drop_fix_after: f
         if np.isfinite(c["lat_deg"][i]) and not (drop_fix_after is not None and t > drop_fix_after):
             on.on_fix(t, c["lat_deg"][i], c["lon_deg"][i], c["gnss_alt_m"][i])
         p = c["pressure_pa"][i] if freeze is None or not freeze[0] < t < freeze[1] else 95_000.0
-        on.on_pressure(t, p)
+        if baro:
+            on.on_pressure(t, p)
         e = on.estimate()
         if e is not None:
             est[i] = e.slope
@@ -110,3 +119,20 @@ def test_online_gnss_jump_refused(bayreuth):
     err = np.abs(est2 - vd.truth_slope)[win]
     err_clean = np.abs(clean - vd.truth_slope)[win]
     assert err.max() < err_clean.max() + 0.005  # no cliff from the jumped fixes
+
+
+def test_online_outside_profile_tracked_out_and_back(bayreuth):
+    from biro_elevation.sources import ProfileTracker
+    from biro_elevation.virtual import route_points
+
+    vd = virtual_drive(bayreuth, seed=0)
+    x, lat, lon = route_points()
+    k = np.arange(0, len(x), 50)  # every 25 m
+    ele = bayreuth.lookup(lat[k], lon[k])
+    prof = (np.r_[lat[k], lat[k][::-1]], np.r_[lon[k], lon[k][::-1]], np.r_[ele, ele[::-1]])
+    on, est = replay(vd, None, profile=ProfileTracker(*prof), baro=False)
+    moving = (vd.columns["speed_mps"] > 0.05) & np.isfinite(est)
+    rmse = float(np.sqrt(np.mean((est - vd.truth_slope)[moving] ** 2)))
+    print(f"online, outside profile + GNSS only: slope RMSE {rmse:.4f}")
+    assert np.mean((on.masks[moving] & F.SRC_PROFILE) > 0) > 0.9
+    assert rmse < 0.03

@@ -7,6 +7,8 @@ elevation:
     # --- inputs and outputs
     dem_dir: ""                      # folder of SRTM .hgt/.hgt.zip (1" or 3") and GeoTIFF tiles; "" = no DEM.
                                      # A missing folder or tile is a WARN on /diagnostics, never a crash.
+    profile_gpx: ""                  # an outside elevation profile (route planner GPX with <ele>), matched to
+                                     # each accepted fix along distance; "" = none; unreadable = WARN
     dem_cache_mb: 256                # LRU tile cache bound, MiB (3" tile 5.8 MiB, 1" tile 50 MiB)
     publish_rate_hz: 10.0            # least /biro/elevation rate; it is also published per fused baro sample
     diagnostics_period_s: 1.0        # /diagnostics period, s
