@@ -7,6 +7,7 @@ P_id = V_oc·I drains the state of charge (eq. 7).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,22 +62,23 @@ class Battery:
         and the sample is flagged, never silently clipped.
         """
         p = np.asarray(power_w, dtype=float)
-        v_oc = self.ocv(soc)
+        return self._solve(p, self.ocv(soc), np.sqrt, np.maximum)
+
+    def solve_one(self, power_w: float, soc: float) -> BatteryResult:
+        """`solve` for one sample on plain floats (the live node calls it 50 times a second)."""
+        return self._solve(float(power_w), float(self.ocv(soc)), math.sqrt, max)
+
+    def _solve(self, p: Any, v_oc: Any, sqrt: Any, maximum: Any) -> BatteryResult:
         r = self.r_i_ohm
         if r > 0:
             disc = v_oc * v_oc - 4.0 * r * p
             impossible = disc < 0
-            current = (v_oc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
+            current = (v_oc - sqrt(maximum(disc, 0.0))) / (2.0 * r)
         else:
-            impossible = np.zeros_like(p, dtype=bool)
+            impossible = p != p  # False, in the type of p
             current = p / v_oc
         voltage = v_oc - current * r
-        over = (
-            impossible
-            | (current > self.i_max_discharge)
-            | (current < -self.i_max_charge)
-            | (voltage < self.v_min)
-        )
+        over = impossible | (current > self.i_max_discharge) | (current < -self.i_max_charge) | (voltage < self.v_min)
         return BatteryResult(
             current_a=current,
             voltage_v=voltage,

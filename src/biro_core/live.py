@@ -89,6 +89,9 @@ class LiveEstimator:
         self.battery = model.battery()
         self.window_s = window_s
         self.buf: deque[LiveSample] = deque()
+        self._t: deque[float] = deque()  # times and speeds of buf, for fast array views
+        self._v: deque[float] = deque()
+        self._coeff_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         self.counters = Counters(modeled_soc=math.nan if soc0 is None else soc0)
         self._prev: tuple[float, float, float, dict[str, float], float, float] | None = None
         self._started = False
@@ -101,10 +104,12 @@ class LiveEstimator:
         if self.buf and s.t <= self.buf[-1].t:
             return []  # a repeated or backwards stamp: the caller reports it; the sample is not used
         self.buf.append(s)
+        self._t.append(s.t)
+        self._v.append(s.speed)
         half = 0.5 * self.window_s
         eps = 1e-6
         out: list[Estimate] = []
-        ts = [b.t for b in self.buf]
+        ts = self._t
         if ts[-1] - ts[0] < 2 * half - eps:
             return out
         if not self._started:
@@ -125,28 +130,49 @@ class LiveEstimator:
                 self._last_t = tk
         while len(self.buf) > 1 and self.buf[0].t < self._last_t - half - eps:
             self.buf.popleft()
+            self._t.popleft()
+            self._v.popleft()
         return out
 
     def _fit(self, k: int) -> tuple[float, float]:
-        """Smoothed speed and acceleration at buffer index k: least-squares polynomial on the window."""
-        t = np.fromiter((b.t for b in self.buf), float)
-        v = np.fromiter((b.speed for b in self.buf), float)
+        """Smoothed speed and acceleration at buffer index k: least-squares polynomial on the window.
+
+        On regular sampling this is a dot product with Savitzky-Golay coefficients (the very filter
+        the offline evaluation runs); on irregular sampling a polynomial fit on the actual times."""
+        t = np.array(self._t)
+        v = np.array(self._v)
         half = 0.5 * self.window_s
         tc = t[k]
-        sel = np.abs(t - tc) <= half + 1e-6
-        if sel.sum() <= POLY_ORDER:
-            return v[k], 0.0
+        sel = np.flatnonzero(np.abs(t - tc) <= half + 1e-6)
+        m = sel.size
+        if m <= POLY_ORDER:
+            return float(v[k]), 0.0
         x = t[sel] - tc
+        dts = np.diff(x)
+        dt = float(dts.mean())
+        if m % 2 == 1 and sel[m // 2] == k and np.all(np.abs(dts - dt) <= 1e-3 * dt):
+            c0, c1 = self._coeffs(m, dt)
+            w = v[sel]
+            return float(c0 @ w), float(c1 @ w)
         coef = np.polynomial.polynomial.polyfit(x, v[sel], POLY_ORDER)
         return float(coef[0]), float(coef[1])
+
+    def _coeffs(self, m: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        key = (m, round(dt, 9))
+        if key not in self._coeff_cache:
+            from scipy.signal import savgol_coeffs
+
+            self._coeff_cache[key] = (savgol_coeffs(m, POLY_ORDER, use="dot"),
+                                      savgol_coeffs(m, POLY_ORDER, deriv=1, delta=dt, use="dot"))
+        return self._coeff_cache[key]
 
     def _estimate(self, k: int, edge: bool = False) -> Estimate:
         s = self.buf[k]
         if edge:
             # the first window, evaluated at sample k (savgol 'interp' mode offline: a polynomial fit
             # over the first full window, evaluated at each of its points)
-            t = np.fromiter((b.t for b in self.buf), float)
-            v = np.fromiter((b.speed for b in self.buf), float)
+            t = np.array(self._t)
+            v = np.array(self._v)
             first = t <= t[0] + self.window_s + 1e-6
             t, v = t[first], v[first]
             coef = np.polynomial.polynomial.polyfit(t - t[0], v, POLY_ORDER)
@@ -168,13 +194,13 @@ class LiveEstimator:
         pt = self.model.point(st, self.crew_mass_kg, SCALAR)
         modeled = float(pt.terminal_power)
         measured = s.voltage * s.current if math.isfinite(s.voltage) and math.isfinite(s.current) else math.nan
-        bat = self.battery.solve(np.array([modeled]), c.modeled_soc)
+        bat = self.battery.solve_one(modeled, c.modeled_soc)
         effect_power = {n: float(f) * speed for n, f in pt.forces.items()}
         effect_power["drive_loss"] = float(pt.drive_loss) if pt.motor_force != 0 else 0.0
         effect_power["friction_brake"] = float(pt.friction_force) * speed
         effect_power["aux"] = float(pt.aux_power)
-        effect_power["battery_loss"] = float(bat.loss_w[0])
-        p_ideal = float(bat.ideal_power_w[0])
+        effect_power["battery_loss"] = float(bat.loss_w)
+        p_ideal = float(bat.ideal_power_w)
         grade_std = 0.0
         if "grade" in pt.forces and math.isfinite(s.slope_std):
             grade_std = float(pt.mass_kg) * 9.81 * s.slope_std * speed  # |d(m g sin α v)/dα| · σ
@@ -194,7 +220,7 @@ class LiveEstimator:
         return Estimate(
             t=s.t, speed=speed, accel=accel, measured_power_w=measured, modeled_power_w=modeled,
             measured_energy_j=c.measured_energy_j, modeled_energy_j=c.modeled_energy_j, modeled_soc=c.modeled_soc,
-            measured_soc=s.soc, distance_m=c.distance_m, over_demand=bool(bat.over_demand[0]),
+            measured_soc=s.soc, distance_m=c.distance_m, over_demand=bool(bat.over_demand),
             effect_power_w=effect_power, effect_energy_j=dict(c.effect_energy_j), grade_power_std_w=grade_std,
         )
 
