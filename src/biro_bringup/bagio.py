@@ -199,11 +199,9 @@ class CrashSafeWriter(Writer):
 
     def write_metadata(self) -> None:
         """metadata.yaml for what is in the file so far (rosbags' close() format)."""
-        from io import StringIO
-
+        import yaml
         from rosbags.interfaces import ConnectionExtRosbag2
         from rosbags.rosbag2.metadata import dump_qos_v9
-        from ruamel.yaml import YAML
 
         assert self.storage is not None
         count = sum(self.counts.values())
@@ -226,12 +224,11 @@ class CrashSafeWriter(Writer):
                        "duration": {"nanoseconds": duration}, "message_count": count}],
             "custom_data": self.custom_data or None, "ros_distro": "rosbags",
         }}
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
-        text = StringIO()
-        yaml.dump(meta, text)
+        # PyYAML's C dumper: ~1 ms instead of ruamel's ~18 ms, at every flush (1 Hz).
+        text = yaml.dump(meta, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper), default_flow_style=False,
+                         sort_keys=False)
         tmp = self.metapath.with_suffix(".yaml.tmp")
-        tmp.write_text(text.getvalue(), "utf8")
+        tmp.write_text(text, "utf8")
         tmp.replace(self.metapath)
 
 

@@ -64,7 +64,7 @@ class RecorderNode(Node):
         # query the graph 20x as often, stall the callbacks and overflow the subscription queues.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(max(cfg.flush_interval_s, 0.05), self._flush, clock=steady)
-        self.create_timer(2.0, self._discover, clock=steady)
+        self.create_timer(5.0, self._discover, clock=steady)
         self.diag_pub = self.create_publisher(diag_type(), "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
 
