@@ -176,7 +176,42 @@ def _energy_by_effect(d: Any) -> list[str]:
         f"energy at the terminals by this evaluation: {ev.battery_energy_j / 3600:.1f} Wh.</p>",
         _img(plots.png_bytes(fig), "energy by effect"),
         f"<table id='energy-table'><tr><th>part</th><th>energy</th></tr>{rows}</table>",
+        _closed_sum(d),
     ]
+
+
+def _closed_sum(d: Any) -> str:
+    """The same energy as a sum that closes on the battery energy (biro_core.breakdown)."""
+    from biro_core.breakdown import energy_breakdown
+
+    bd = energy_breakdown(d.model, d.ride)
+    parts, term = bd["parts"], bd["terminal_energy_j"]
+
+    def share(x: float) -> str:
+        return f"{100 * x / term:+.1f} %" if abs(term) > 1e-9 else "n/a"
+
+    rows = "".join(
+        f"<tr><td>{_e(n)}</td><td class='num'>{v / 3600:.2f} Wh</td><td class='num'>{share(v)}</td></tr>"
+        for n, v in parts.items()
+        if n != "battery_loss"
+    )
+    rows += (
+        f"<tr><th>= battery, terminals (V·I)</th><th class='num'>{term / 3600:.2f} Wh</th><th></th></tr>"
+        f"<tr><td>battery_loss (I²R)</td><td class='num'>{parts['battery_loss'] / 3600:.2f} Wh</td><td></td></tr>"
+        f"<tr><th>= cells (V_oc·I, the SOC drop)</th><th class='num'>{bd['cell_energy_j'] / 3600:.2f} Wh</th>"
+        "<th></th></tr>"
+    )
+    mods = "".join(
+        f"<li>{_e(n)}: {v / 3600:+.2f} Wh (battery energy with it minus without, same ride)</li>"
+        for n, v in bd["modifiers"].items()
+    )
+    return (
+        "<h3>As a sum that closes on the battery energy</h3><p>Forces as ∫F·v dt (signed), plus the braking "
+        "heat of the friction brakes (the motors did not recover it), plus the drive loss as charged, plus "
+        "auxiliaries, equals the modeled battery energy exactly (<code>biro_core.breakdown</code>).</p>"
+        f"<table id='closed-sum'><tr><th>part</th><th>energy</th><th>share of V·I</th></tr>{rows}</table>"
+        + (f"<ul>{mods}</ul>" if mods else "")
+    )
 
 
 def _candidates(d: Any, tr: np.ndarray, meas: np.ndarray, model_p: np.ndarray) -> list[str]:

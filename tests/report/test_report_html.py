@@ -116,6 +116,14 @@ def test_report_without_add_names_the_missing_effect(diag_plain, tmp_path: Path)
     rows = re.findall(r"<tr class='[a-z]*'><td class='num'>(\d+)</td><td><b>([a-z_]+)</b>", out.read_text())
     assert [r[1] for r in rows] == [c.effect for c in diag_plain.candidates]
     assert rows[0][1] == "aux_load"
+    # the closed sum: its parts add up to its total, and the total is the headline's modeled energy
+    html = out.read_text()
+    table = re.search(r"<table id='closed-sum'>.*?</table>", html, re.S).group(0)
+    parts = [float(x) for x in re.findall(r"<td class='num'>(-?[0-9.]+) Wh</td><td class='num'>", table)]
+    total = float(re.search(r"= battery, terminals \(V·I\)</th><th class='num'>([0-9.]+) Wh", table).group(1))
+    assert sum(parts) == pytest.approx(total, abs=0.01 * len(parts))
+    modeled = float(re.search(r"modeled battery energy</th><td class='num'>([0-9.]+) Wh", html).group(1))
+    assert total == pytest.approx(modeled, abs=0.1)
 
 
 def test_missing_inputs_are_skipped_and_said(hidden_aux_csv: Path, tmp_path: Path) -> None:
