@@ -67,7 +67,8 @@ def parts_of(ev: Evaluation) -> dict[str, float]:
 def energy_breakdown(model: Model, sim_or_inputs: Any) -> dict[str, Any]:
     """Energy by effect of `model` along a ride (a SimResult, RideInputs or PreparedRide), in J.
 
-    Returns {"parts": {name: J} (sum = cell_energy_j), "terminal_energy_j", "cell_energy_j",
+    Returns {"parts": {name: J} (sum = cell_energy_j), "by_effect": the parts plus "recuperated" and the
+    modifiers, flat, for display (not a sum), "terminal_energy_j", "cell_energy_j",
     "recuperated_j" (≤ 0), "modifiers": {name: J with − without}, "distance_m", "duration_s",
     "over_demand_samples"}. The model is evaluated on the ride's inputs (its speed trace), so a
     lossless model can be compared with the loss model on the same drive."""
@@ -80,11 +81,14 @@ def energy_breakdown(model: Model, sim_or_inputs: Any) -> dict[str, Any]:
         if model.has(name):
             modifiers[name] = terminal - model.without(name).evaluate(inputs).battery_energy_j
     t = inputs.t_s
+    recuperated = integrate(np.minimum(np.asarray(ev.point.drive_power, dtype=float), 0.0), t)
     return {
         "parts": parts,
+        # every figure by name, for display (not a sum: recuperation is inside the forces already)
+        "by_effect": {**parts, "recuperated": recuperated, **modifiers},
         "terminal_energy_j": terminal,
         "cell_energy_j": integrate(ev.ideal_power, t),
-        "recuperated_j": integrate(np.minimum(np.asarray(ev.point.drive_power, dtype=float), 0.0), t),
+        "recuperated_j": recuperated,
         "modifiers": modifiers,
         "distance_m": integrate(inputs.speed, t),
         "duration_s": float(t[-1] - t[0]) if t.size else 0.0,
