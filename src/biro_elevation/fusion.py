@@ -462,48 +462,57 @@ def fuse_ride(
         warnings.append("no absolute source (DEM, GNSS, profile): altitude relative to the ride start")
     f = ElevationFilter(cfg, absolute=absolute)
 
-    X = np.zeros((n, 3, 1))
-    P = np.zeros((n, 3, 3))
-    Fs = np.zeros((n, 3, 3))
-    Qs = np.zeros((n, 3, 3))
-    mask = np.zeros(n, np.uint8)
     order = [k for k in (SRC_PROFILE, SRC_DEM, SRC_GNSS, SRC_BARO) if k in zs]
-    zl = {k: zs[k].tolist() for k in order}
-    sl = {k: sig[k].tolist() for k in order}
-    tl, dl = t.tolist(), dist.tolist()
-    first = n
-    for i in range(n):
-        if i:
-            f.predict(tl[i] - tl[i - 1], dl[i] - dl[i - 1])
-        Fs[i], Qs[i] = f.last_F, f.last_Q
+    # the filter steps only through rows that carry a measurement (a 50 Hz bus log has a new
+    # pressure on one row in five); rows between take the last step's state moved along the slope
+    active = np.zeros(n, bool)
+    for k in order:
+        active |= np.isfinite(zs[k]) & np.isfinite(sig[k])
+    rows = np.flatnonzero(active)
+    m = len(rows)
+    X = np.zeros((max(m, 1), 3, 1))
+    P = np.zeros((max(m, 1), 3, 3))
+    Fs = np.zeros((max(m, 1), 3, 3))
+    Qs = np.zeros((max(m, 1), 3, 3))
+    mask = np.zeros(n, np.uint8)
+    zl = {k: zs[k][rows].tolist() for k in order}
+    sl = {k: sig[k][rows].tolist() for k in order}
+    tl, dl = t[rows].tolist(), dist[rows].tolist()
+    first = m
+    for j in range(m):
+        if j:
+            f.predict(tl[j] - tl[j - 1], dl[j] - dl[j - 1])
+        Fs[j], Qs[j] = f.last_F, f.last_Q
         for k in order:
-            z = zl[k][i]
-            if z == z and f.update(k, z, sl[k][i], tl[i]):
-                mask[i] |= k
+            z = zl[k][j]
+            if z == z and f.update(k, z, sl[k][j], tl[j]):
+                mask[rows[j]] |= k
         if f.initialized:
-            first = min(first, i)
-            X[i] = f.kf.x
-            P[i] = f.kf.P
+            first = min(first, j)
+            X[j] = f.kf.x
+            P[j] = f.kf.P
     warnings.extend(f.events)
     for k, name in SOURCE_NAMES.items():
         if f.rejected_total[k]:
             warnings.append(f"{name}: {f.rejected_total[k]} measurements refused by the innovation gate")
     used = [SOURCE_NAMES[k] for k in SOURCE_NAMES if f.accepted_total[k]]
-    if first == n:
+    if first == m:
         nan = np.full(n, np.nan)
         warnings.append("no elevation source usable: altitude and slope unknown")
         return ElevationResult(dist, nan, nan, nan, nan, [], warnings, nan, meas, mask)
 
-    if smooth and n - first > 1:
-        xs, ps, _, _ = f.kf.rts_smoother(X[first:], P[first:], Fs[first:], Qs[first:])
-        X[first:], P[first:] = xs, ps
-    # rows before the first measurement: carry the first estimate back (distance had not moved far)
+    if smooth and m - first > 1:
+        xs, ps, _, _ = f.kf.rts_smoother(X[first:m], P[first:m], Fs[first:m], Qs[first:m])
+        X[first:m], P[first:m] = xs, ps
+    # steps before the first measurement: carry the first estimate back (distance had not moved far)
     X[:first] = X[first]
     P[:first] = P[first]
-    h = X[:, 0, 0]
-    sv = X[:, 1, 0]
-    h_sd = np.sqrt(np.maximum(P[:, 0, 0], 0))
-    s_sd = np.sqrt(np.maximum(P[:, 1, 1], 0))
+    # every row from the step at or before it (the first step for rows before any)
+    a = np.clip(np.searchsorted(rows, np.arange(n), side="right") - 1, 0, m - 1)
+    sv = X[a, 1, 0]
+    h = X[a, 0, 0] + sv * np.maximum(dist - dist[rows[a]], 0.0)
+    h_sd = np.sqrt(np.maximum(P[a, 0, 0], 0))
+    s_sd = np.sqrt(np.maximum(P[a, 1, 1], 0))
     slope = rise_over_run(sv)
     slope_sd = s_sd / (1.0 - np.minimum(sv * sv, 0.36)) ** 1.5
-    return ElevationResult(dist, h, h_sd, np.asarray(slope), slope_sd, used, warnings, X[:, 2, 0], meas, mask)
+    return ElevationResult(dist, h, h_sd, np.asarray(slope), slope_sd, used, warnings, X[a, 2, 0], meas, mask)
