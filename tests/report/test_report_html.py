@@ -231,3 +231,18 @@ def test_a_short_standing_ride_still_gives_a_report(hidden_aux_csv: Path, tmp_pa
     assert re.search(r"consumption, measured\s*n/a", text)
     assert f"{measured_energy_wh(parked):.1f} Wh" in text
     assert "grade cannot be judged" in text
+
+
+def test_text_from_the_ride_is_escaped(diag_plain) -> None:
+    """A ride's file name and notes are data, not markup: they cannot inject a script."""
+    import copy
+
+    d = copy.copy(diag_plain)
+    d.ride = copy.copy(diag_plain.ride)
+    d.ride.telemetry = copy.copy(diag_plain.ride.telemetry)
+    d.ride.telemetry.source = "<script>alert(1)</script>.csv"
+    d.notes = [*diag_plain.notes, "a note with <b>markup</b> & an ampersand"]
+    html = render_report(d)
+    assert "<script" not in html
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;.csv" in html
+    assert "a note with &lt;b&gt;markup&lt;/b&gt; &amp; an ampersand" in html
