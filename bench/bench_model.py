@@ -1,4 +1,4 @@
-"""Model evaluation and forward-simulation speed on a 1 h ride at 10 Hz (36,000 samples).
+"""Model evaluation and forward-simulation speed on a 1 h ride at 10 Hz (≈ 35,500 samples).
 
 (a) `Model.evaluate` and `biro_core.diagnose.terminal_power` along a given 1 h speed trace
     (the paper route driven 7× back to back, 10 Hz): aim ≤ 50 ms each.
