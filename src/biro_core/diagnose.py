@@ -11,11 +11,13 @@ Method (each choice says why):
   load), ∝ ω and T² (motor losses) — the fitted effects compete on shape, not only on size.
 - Significance must not reward over-fitting and must hold on rides the model already explains:
   (1) a BIC on the *effective* sample count (residuals are correlated in time; n_eff = duration /
-  2τ, τ the integrated autocorrelation time of the base residual) — ΔBIC < −10;
+  2τ, τ the integrated autocorrelation time of the base residual) — ΔBIC < −10, or ΔBIC < 0 with a
+  held-out gain ≥ 10 % (a real trip's residual wanders for minutes: ~10 effective samples);
   (2) held-out validation: the ride is cut into alternating blocks A/B; the effect fitted on A must
   lower the error on B and vice versa, and lower the total held-out error by ≥ 2 %;
-  (3) the effect must matter: it changes the modeled energy by more than the energy noise floor or
-  lowers the RMSE by ≥ 3 %.
+  (3) the effect must matter: it lowers the RMSE by ≥ 3 %, or it changes the ride's energy by ≥ 3 %
+  and by more than 3 standard errors of the mean residual (a heater on a real car: kilowatts of
+  second-to-second noise hide a constant kilowatt in the RMSE, not in the energy).
 - An effect whose inputs the ride lacks (no slope, heading or temperature) or whose parameters the
   ride cannot separate (near-zero sensitivity) is reported as not judged, never guessed.
 """
@@ -53,6 +55,8 @@ NEEDS = {"grade": "slope", "wind": None, "cold_road_load": "ambient_temp"}
 DELTA_BIC_MAX = -10.0
 CV_GAIN_MIN = 0.02
 RMSE_GAIN_MIN = 0.03
+ENERGY_GAIN_MIN = 0.03
+CV_GAIN_STRONG = 0.10
 
 
 def terminal_power(model: Model, inputs: RideInputs) -> np.ndarray:
@@ -331,12 +335,16 @@ def evaluate_candidate(model: Model, ride: PreparedRide, name: str, base_power: 
     cv_gain = 1.0 - sse_cv / sse_cv0 if sse_cv0 > 0 else 0.0
     rmse_gain = 1.0 - rmse1 / rmse0 if rmse0 > 0 else 0.0
     dead = [p for p, s in full.sensitivity.items() if s < 1e-3 * max(rmse0, 1.0)]
+    matters = rmse_gain >= RMSE_GAIN_MIN or _energy_matters(ride, base_power, full.power, rmse0, n_eff)
+    # a real car's residual wanders for minutes (traffic, a heater settling), so one trip holds only ~10
+    # effective samples and ΔBIC alone cannot pass; a strong, two-way held-out gain is evidence enough
+    strong_heldout = cv_gain >= CV_GAIN_STRONG and delta_bic < 0.0
     significant = (
-        delta_bic < DELTA_BIC_MAX
+        (delta_bic < DELTA_BIC_MAX or strong_heldout)
         and bool(folds_ok)
         and all(folds_ok)
         and cv_gain >= CV_GAIN_MIN
-        and rmse_gain >= RMSE_GAIN_MIN
+        and matters
         and not dead
     )
     if dead:
@@ -349,10 +357,23 @@ def evaluate_candidate(model: Model, ride: PreparedRide, name: str, base_power: 
             why.append(f"ΔBIC {delta_bic:+.0f} (needs < {DELTA_BIC_MAX:.0f})")
         if not folds_ok or not all(folds_ok) or cv_gain < CV_GAIN_MIN:
             why.append(f"held-out gain {100 * cv_gain:.1f} % (needs ≥ {100 * CV_GAIN_MIN:.0f} % in both halves)")
-        if rmse_gain < RMSE_GAIN_MIN:
-            why.append(f"RMSE falls only {100 * rmse_gain:.1f} %")
+        if not matters:
+            why.append(f"RMSE falls only {100 * rmse_gain:.1f} % and the energy changes less than its noise floor")
         reason = "not supported by the residual: " + "; ".join(why)
     return Candidate(name, significant, params, rmse1, e_after, True, reason, delta_bic, cv_gain, full.sensitivity)
+
+
+def _energy_matters(ride: PreparedRide, before: np.ndarray, after: np.ndarray, rmse0: float, n_eff: float) -> bool:
+    """Whether an effect changes the ride's energy beyond its noise floor (test 3, second arm).
+
+    On a real car the second-to-second residual (driver, wind gusts, traffic) is kilowatts, so a heater's
+    constant kilowatt lowers the RMSE by only a few per cent while it is a third of the trip's energy. The
+    floor: the mean power changes by more than 3 standard errors of the mean residual (RMSE/√n_eff) and by
+    more than ENERGY_GAIN_MIN of the measured energy."""
+    e_meas = abs(ride.measured_energy_j)
+    d_e = abs(float(np.sum(ride.weights * (after - before))))
+    dur = max(ride.duration_s, 1e-9)
+    return d_e >= ENERGY_GAIN_MIN * e_meas and d_e / dur >= 3.0 * rmse0 / math.sqrt(max(n_eff, 1.0))
 
 
 def failures(ride: PreparedRide, power: np.ndarray) -> dict[str, Any]:
@@ -515,7 +536,14 @@ def diagnose_rides(
     sse0 = {n: float(np.sum(r.weights * (r.measured_power - base[n]) ** 2)) for n, r in rides}
     neff = {n: effective_samples(r, r.measured_power - base[n]) for n, r in rides}
     for name in names or candidate_names(model):
-        usable = [(n, r) for n, r in rides if not judge_inputs(r, name)]
+        # across rides an effect must have what it acts on in every ride it is judged on: without a heading a
+        # "wind" is one headwind on every trip of a season, which is no wind but a disguised road load
+        needs = {"ambient_temp_c": "ambient_temp"}
+        usable = [
+            (n, r)
+            for n, r in rides
+            if not judge_inputs(r, name) and all(needs.get(x, x) in r.available for x in effect_class(name).needs)
+        ]
         params = free_params(name)
         if not usable or not params:
             continue
