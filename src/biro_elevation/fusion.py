@@ -394,6 +394,7 @@ def fuse_ride(
         from biro_elevation import dem as D
 
         la, lo = lat[track_ok], lon[track_ok]
+        seen = len(dem.issues)  # report only what this ride's lookups found (the source is shared)
         h, reason = dem.lookup_detailed(la, lo)
         z = np.full(n, np.nan)
         z[track_ok] = h
@@ -406,7 +407,7 @@ def fuse_ride(
                 f"DEM: {int(miss.sum())} track points without height ({', '.join(kinds)}; tiles "
                 f"{', '.join(tiles[:6])}) from t={t[idx[0]]:.1f} s"
             )
-        warnings.extend(f"DEM: {m}" for m in dem.issues)
+        warnings.extend(f"DEM: {m}" for m in dem.issues[seen:])
         pd = pdop[track_ok] if pdop is not None else np.full(la.shape, np.nan)
         sd = np.full(n, np.inf)
         sd[track_ok] = dem_sigma(dem, la, lo, pd, cfg)

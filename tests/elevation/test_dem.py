@@ -204,3 +204,29 @@ def test_zip_without_hgt(tmp_path):
         zf.writestr("readme.txt", "hello")
     with pytest.raises(D.DemTileError, match="no .hgt"):
         D.DemSource(tmp_path).height(49.5, 11.5)
+
+
+def test_geotiff_int16_nodata_and_projected_refused(tmp_path):
+    step = 0.01
+    rows = cols = 40
+    lat = 49.5 - (np.arange(rows) + 0.5) * step
+    lon = 11.0 + (np.arange(cols) + 0.5) * step
+    data = np.rint(plane(lat[:, None], lon[None, :], 49.0, 11.0)).astype(np.int16)
+    data[10:12, 10:12] = -9999  # GDAL nodata
+    data[20, 20] = -32768
+    keys = [1, 1, 0, 2, 1024, 0, 1, 2, 1025, 0, 1, 1]
+    tags = [
+        (33550, "d", 3, (step, step, 0.0), False),
+        (33922, "d", 6, (0.0, 0.0, 0.0, 11.0, 49.5, 0.0), False),
+        (34735, "H", len(keys), keys, False),
+        (42113, "s", 0, "-9999", False),
+    ]
+    tifffile.imwrite(tmp_path / "dem.tif", data, extratags=tags)
+    projected = [1, 1, 0, 1, 1024, 0, 1, 1]  # GTModelType 1 = projected (UTM etc.)
+    tifffile.imwrite(tmp_path / "utm.tif", data, extratags=tags[:2] + [(34735, "H", len(projected), projected, False)])
+    d = D.DemSource(tmp_path)
+    assert len(d.entries) == 1 and any("utm.tif" in m and "projected" in m for m in d.issues)
+    la, lo = lat[10] - 0.3 * step, lon[10] + 0.4 * step  # inside the filled nodata block
+    assert d.height(la, lo) == pytest.approx(plane(la, lo, 49, 11), abs=1.5)
+    assert d.height(lat[20], lon[20]) == pytest.approx(plane(lat[20], lon[20], 49, 11), abs=1.5)
+    assert any("5 void posts" in m for m in d.issues)
