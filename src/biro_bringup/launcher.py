@@ -266,8 +266,10 @@ def plan(
                 continue
             s.overrides.update(bag_path=str(replay_path), rate=float(rate), start_delay_s=config.replay_start_delay_s)
             s.required = True
-        if mode == "bag":
-            s.overrides["use_sim_time"] = s.role != "bag_source"
+        if mode != "live":
+            # Replay: everyone but the source runs on the ride's clock (/clock from the bridge's
+            # bus time or the player's bag time), so their timers tick in ride time at any --rate.
+            s.overrides["use_sim_time"] = s.role not in ("can_source", "bag_source")
         if not available(s.module):
             if s.role in ("can_source", "bag_source") and mode != "live":
                 raise BiroInputError(f"node {s.name}: module {s.module} is not installed; cannot replay {replay}")

@@ -72,7 +72,8 @@ def test_default_graph_plans_bridge_in_log_mode_and_recorder(tmp_path: Path) -> 
     by = {s.name: s for s in specs}
     assert "bag_player" not in by
     assert by["can_bridge"].overrides == {"source": "log", "log_path": str(log.resolve()), "rate": 7.5,
-                                          "start_delay_s": 3.0, "queue_depth": 5000}
+                                          "start_delay_s": 3.0, "queue_depth": 5000, "use_sim_time": False}
+    assert by["dynamics"].overrides["use_sim_time"] is True
     assert by["recorder"].overrides["output_dir"] == str((tmp_path / "rec").resolve())
     cmd = by["can_bridge"].command("py")
     assert cmd[:4] == ["py", "-m", "biro_can_bridge.node", "--ros-args"]
