@@ -238,3 +238,44 @@ def test_replay_end_stops_graph_with_exit_0(tmp_path: Path) -> None:
     assert "restarting" not in out
     assert not any(_alive(pid) for pid in _pids(marker, "other"))
     assert time.monotonic() - t0 < 30
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_restarts_are_reported_on_diagnostics(tmp_path: Path, ros_context, spin_until) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    seen: list = []
+    node = Node("diag_listener", context=ros_context)
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: seen.extend(m.status), 50)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("crasher", marker, exit_after_s=1.0, exit_code=3)])
+    p = _launch(["--graph", str(g)])
+    try:
+        def restarted() -> bool:
+            return any(s.name == "biro_launch: crasher" and dict((kv.key, kv.value) for kv in s.values).get(
+                "restarts") in ("1", "2") for s in seen)
+
+        spin_until(ex, restarted, 40)
+        spin_until(ex, lambda: any(s.name == "biro_launch" and "giving up" in s.message and s.level == b"\x02"
+                                   for s in seen), 40)
+    finally:
+        p.kill()
+        p.communicate(timeout=10)
+        ex.shutdown()
+        node.destroy_node()
+    events = [s.message for s in seen if s.name == "biro_launch"]
+    assert any("crasher exited with code 3; restarting in 0.2 s" in e for e in events), events
+
+
+def test_cli_bad_input_exit_2(tmp_path: Path) -> None:
+    for args in (["--replay", str(tmp_path / "missing.log")], ["--params", str(tmp_path / "none.yaml")],
+                 ["--rate", "0", "--replay", str(tmp_path)]):
+        r = subprocess.run([sys.executable, "-m", "biro_core.cli", "launch", *args], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 2, (args, r.stderr)
+        assert "Traceback" not in r.stderr and r.stderr.strip()
