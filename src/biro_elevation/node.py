@@ -206,7 +206,7 @@ class ElevationNode(Node):
 
     def _on_gnss(self, m: Any) -> None:
         self._seen()
-        self.core.on_gnss(stamp_s(m.header.stamp), m.pdop)
+        self.core.on_gnss(stamp_s(m.header.stamp), m.pdop, m.ground_speed_mps)
 
     def _on_fix(self, m: Any) -> None:
         self._seen()

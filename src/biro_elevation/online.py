@@ -26,6 +26,7 @@ from biro_elevation.fusion import (
 )
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+GNSS_STANDSTILL_MPS = 0.3  # GNSS ground speed wanders this much while parked
 
 
 @dataclass
@@ -82,6 +83,9 @@ class OnlineElevation:
         self.dist_at_filter = 0.0
         self.t_motor: float | None = None
         self.v_motor = 0.0
+        self.t_gspeed: float | None = None  # GNSS ground-speed odometry (fallback)
+        self.v_gspeed = 0.0
+        self.gnss_odometry = False
         self.temp_c: float | None = None
         self.pdop: float | None = None
         self.p_last: float | None = None  # last accepted pressure (Pa) and its time
@@ -133,19 +137,27 @@ class OnlineElevation:
             self.t_motor, self.v_motor = t, v
         self.last_seen["motor"] = t
 
+    def _distance_at(self, t: float) -> float:
+        """Distance travelled at bus time t; with GNSS odometry (1 Hz) dead-reckoned between fixes,
+        so the 10 Hz barometer does not see nine standstills and a jump every second."""
+        if self.gnss_odometry and self.t_gspeed is not None and t > self.t_gspeed:
+            return self.dist + self.v_gspeed * min(t - self.t_gspeed, self.cfg.max_dt_s)
+        return self.dist
+
     def _advance(self, t: float) -> bool:
         """Predict the filter to bus time t (False: sample older than the filter, dropped)."""
+        d = self._distance_at(t)
         if self.t_filter is None:
-            self.t_filter, self.dist_at_filter = t, self.dist
+            self.t_filter, self.dist_at_filter = t, d
             return True
         if t < self.t_filter - 0.5:
             self.counts["late"] += 1
             return False
         dt = max(t - self.t_filter, 0.0)
-        ds = max(self.dist - self.dist_at_filter, 0.0)
+        ds = max(d - self.dist_at_filter, 0.0)
         self.f.predict(min(dt, 3600.0), ds)
         self.t_filter = max(self.t_filter, t)
-        self.dist_at_filter = self.dist
+        self.dist_at_filter = max(self.dist_at_filter, d)
         return True
 
     # ----------------------------------------------------------------------------- sources
@@ -190,10 +202,23 @@ class OnlineElevation:
             return True
         return False
 
-    def on_gnss(self, t: float, pdop: float) -> None:
-        if self._clock(t) and math.isfinite(pdop) and pdop > 0:
+    def on_gnss(self, t: float, pdop: float, ground_speed_mps: float = math.nan) -> None:
+        """GnssStatus: pDOP; its ground speed carries the distance while wheel speed is lost."""
+        if not self._clock(t):
+            return
+        if math.isfinite(pdop) and pdop > 0:
             self.pdop = pdop
             self.last_seen["gnss"] = t
+        motor_lost = t - self.last_seen.get("motor", -math.inf) > self.to.motor_s
+        if math.isfinite(ground_speed_mps) and motor_lost:
+            v = ground_speed_mps if ground_speed_mps >= GNSS_STANDSTILL_MPS else 0.0
+            if self.t_gspeed is not None and t > self.t_gspeed and (self.pdop or 5.0) <= self.cfg.gnss_max_pdop:
+                # rectangle rule, the same as the dead reckoning between samples (_distance_at)
+                self.dist += self.v_gspeed * min(t - self.t_gspeed, self.cfg.max_dt_s)
+                self.gnss_odometry = True
+            self.t_gspeed, self.v_gspeed = t, v
+        elif not motor_lost:
+            self.t_gspeed, self.gnss_odometry = None, False
 
     def _track_ok(self, t: float, lat: float, lon: float) -> bool:
         """Online twin of sources.gate_track."""
@@ -277,14 +302,15 @@ class OnlineElevation:
             return None
         h, hs = self.f.altitude
         s, ss = self.f.slope
-        ds = max(self.dist - self.dist_at_filter, 0.0)
-        sine = float(self.f.kf.x[1, 0])
         t = max(self.t_filter, self.t_motor or -math.inf)
+        d = max(self._distance_at(self.t_latest), self.dist_at_filter)
+        ds = d - self.dist_at_filter
+        sine = float(self.f.kf.x[1, 0])
         mask = 0
         for k, tl in self.last_used.items():
             if t - tl <= self.to.source_window_s:
                 mask |= k
-        return Estimate(t, self.dist, h + sine * ds, hs, s, ss, mask)
+        return Estimate(t, d, h + sine * ds, hs, s, ss, mask)
 
     def health(self, t: float | None = None) -> list[Health]:
         """Statuses for /diagnostics: each source alive/lost, DEM tile missing, GNSS poor."""
@@ -365,7 +391,10 @@ class OnlineElevation:
         else:
             out.append(Health("elevation: dem", OK, "tiles cover the track", {"issues": len(self.dem.issues)}))
         if age("motor") > self.to.motor_s:
-            out.append(Health("elevation: odometry", WARN, "no wheel speed: distance frozen, slope held"))
+            if self.gnss_odometry:
+                out.append(Health("elevation: odometry", WARN, "no wheel speed: distance from GNSS ground speed"))
+            else:
+                out.append(Health("elevation: odometry", WARN, "no wheel speed: distance frozen, slope held"))
         est = self.estimate()
         if est is None:
             out.append(Health("elevation: fusion", WARN, "no estimate yet"))

@@ -30,6 +30,7 @@ def replay(
     drop_fix_after: float | None = None,
     profile=None,
     baro: bool = True,
+    motor: bool = True,
 ):
     """Feed the ride's rows as the node's topics would arrive; estimate after each baro sample."""
     c = vd.columns
@@ -39,10 +40,11 @@ def replay(
     for i, t in enumerate(c["t_s"]):
         if stop_at is not None and t > stop_at:
             break
-        on.on_motor(t, c["speed_mps"][i])
+        if motor:
+            on.on_motor(t, c["speed_mps"][i])
         on.on_temperature(t, c["ambient_temp_c"][i])
         if np.isfinite(c["pdop"][i]):
-            on.on_gnss(t, c["pdop"][i])
+            on.on_gnss(t, c["pdop"][i], c["speed_mps"][i] + 0.05 * np.sin(t))
         if np.isfinite(c["lat_deg"][i]) and not (drop_fix_after is not None and t > drop_fix_after):
             on.on_fix(t, c["lat_deg"][i], c["lon_deg"][i], c["gnss_alt_m"][i])
         p = c["pressure_pa"][i] if freeze is None or not freeze[0] < t < freeze[1] else 95_000.0
@@ -136,3 +138,17 @@ def test_online_outside_profile_tracked_out_and_back(bayreuth):
     print(f"online, outside profile + GNSS only: slope RMSE {rmse:.4f}")
     assert np.mean((on.masks[moving] & F.SRC_PROFILE) > 0) > 0.9
     assert rmse < 0.03
+
+
+def test_online_gnss_ground_speed_when_wheel_speed_lost(bayreuth):
+    vd = virtual_drive(bayreuth, seed=0)
+    on, est = replay(vd, bayreuth, motor=False)
+    truth_d = vd.truth_distance_m[-1]
+    print(f"distance from GNSS ground speed {on.dist:.0f} m, wheels {truth_d:.0f} m")
+    assert abs(on.dist - truth_d) < 0.05 * truth_d
+    h = {x.name: x for x in on.health()}
+    assert "GNSS ground speed" in h["elevation: odometry"].message
+    moving = (vd.columns["speed_mps"] > 0.05) & np.isfinite(est) & (vd.columns["t_s"] > 70)
+    rmse = float(np.sqrt(np.mean((est - vd.truth_slope)[moving] ** 2)))
+    print(f"slope RMSE without wheel speed {rmse:.4f}")
+    assert rmse < 0.02
