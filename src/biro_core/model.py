@@ -189,9 +189,11 @@ class Model:
             self._plan_key = key
         return self._plan_cache
 
-    def point(self, st: RideState, crew_mass_kg: float, ops: Any = NUMPY) -> PointResult:
-        """The physics of one instant (element-wise on arrays), written once for every ops."""
-        masses, winds, colds, force_effects, regens, losses, auxes = self._plan()
+    def mechanics(self, st: RideState, crew_mass_kg: float, ops: Any = NUMPY) -> tuple:
+        """The mechanical half of `point`: (mass, air speed, moving, forces by effect, wheel force).
+
+        The forward simulation needs only this, once per step."""
+        masses, winds, colds, force_effects = self._plan()[:4]
         mass = self.vehicle_mass + crew_mass_kg
         for e, p in masses:
             mass = mass + e.extra_mass_kg(p)
@@ -207,6 +209,12 @@ class Model:
         wheel = 0.0 * st.speed
         for f in forces.values():
             wheel = wheel + f
+        return mass, air_speed, moving, forces, wheel
+
+    def point(self, st: RideState, crew_mass_kg: float, ops: Any = NUMPY) -> PointResult:
+        """The physics of one instant (element-wise on arrays), written once for every ops."""
+        regens, losses, auxes = self._plan()[4:]
+        mass, air_speed, moving, forces, wheel = self.mechanics(st, crew_mass_kg, ops)
         regen_limit = 0.0
         for e, p in regens:
             regen_limit = regen_limit + e.regen_force_limit_n(p, st, ops)

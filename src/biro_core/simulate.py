@@ -163,9 +163,9 @@ def simulate(
         st.speed, st.slope, st.accel = v, s, 0.0
         if route is not None:
             st.heading = h
-        pt = model.point(st, crew, SCALAR)
-        resist = pt.wheel_force if v > model.standstill else 0.0
-        eff_mass = j_factor * pt.mass_kg
+        mass, _air, _moving, _forces, wheel = model.mechanics(st, crew, SCALAR)
+        resist = wheel if v > model.standstill else 0.0
+        eff_mass = j_factor * mass
         a_p, b_p, force = driver.command(smooth[k], target_accel[k], v, resist, eff_mass, dt)
         if v <= model.standstill and force <= resist:
             a = 0.0  # the brakes hold a standing car; it does not roll backwards
