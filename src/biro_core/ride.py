@@ -9,7 +9,8 @@ Derived signals, and why:
 - slope (rise/run, positive uphill): a fused `slope` column (`biro elevation`, the elevation node)
   as given; else from `elevation_m` (an outside profile, e.g. the simulator's
   road or a DEM) as the least-squares gradient over a 20 m window along travelled distance; else from
-  the barometer (temperature-compensated) over a longer window; else 0 and grade cannot be judged.
+  the elevation fusion of the barometer and GNSS altitude (biro_elevation.fusion.fuse_ride,
+  smoothed); else 0 and grade cannot be judged.
 - heading (0 = north, clockwise): `heading_deg`, else the GNSS track's bearing; else unknown.
 - air density: from pressure and temperature when both are logged.
 """
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from biro_core.atmosphere import ZERO_C_K, air_density, altitude_from_pressure, pressure_at_altitude
+from biro_core.atmosphere import ZERO_C_K, air_density, pressure_at_altitude
 from biro_core.errors import BiroInputError
 from biro_core.model import RideInputs
 from biro_core.numerics import cumulative_trapezoid, sample_weights, smooth_derivative
@@ -32,7 +33,6 @@ from biro_core.telemetry import Telemetry, read_telemetry
 
 SPEED_WINDOW_S = 2.0
 SLOPE_WINDOW_M = 20.0
-BARO_SLOPE_WINDOW_M = 60.0
 MIN_DURATION_S = 60.0
 MIN_DISTANCE_M = 200.0
 
@@ -150,13 +150,17 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
     elif span > 5.0 and elevation is not None:
         slope = _slope_along(distance, elevation, SLOPE_WINDOW_M)
         slope_source = "elevation_m"
-    elif span > 5.0 and pressure is not None:
-        tk = (temp_c if temp_c is not None else np.full_like(t, 15.0)) + ZERO_C_K
-        alt = altitude_from_pressure(pressure, tk, p_ref_pa=float(pressure[0]))
-        slope = _slope_along(distance, alt, BARO_SLOPE_WINDOW_M)
-        slope_source = "barometer"
+    elif span > 5.0 and (pressure is not None or col("gnss_alt_m") is not None):
+        # the elevation fusion (barometer, GNSS altitude gated by pDOP; biro_elevation, pure) smoothed
+        from biro_elevation.fusion import fuse_ride
+
+        fused_ride = fuse_ride({k: np.asarray(v) for k, v in cols.items()}, dem=None, smooth=True)
+        if fused_ride.sources and np.isfinite(fused_ride.slope).any():
+            slope = np.nan_to_num(np.clip(fused_ride.slope, -0.4, 0.4))
+            slope_source = "fused " + "+".join(fused_ride.sources)
+            notes += [f"elevation: {w}" for w in fused_ride.warnings[:3]]
     if slope_source == "none":
-        notes.append("no elevation_m or pressure_pa: road taken as flat, grade cannot be judged")
+        notes.append("no slope, elevation_m, pressure_pa or GNSS altitude: road taken as flat, grade cannot be judged")
     else:
         available.add("slope")
         climb = float(np.sum(np.abs(np.diff(_profile_of(distance, slope)))))
