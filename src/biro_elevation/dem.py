@@ -284,6 +284,13 @@ class DemSource:
         self._cache: OrderedDict[Path, Tile] = OrderedDict()
         self.loads = 0  # tile reads so far (cache misses), for tests and benchmarks
         self.entries = self._scan()
+        # 1°x1° cell -> entries touching it (a country's worth of tiles stays cheap to search)
+        self._cells: dict[tuple[int, int], list[int]] = {}
+        for k, e in enumerate(self.entries):
+            eps = 1e-9
+            for i in range(math.floor(e.south - e.half_lat - eps), math.floor(e.north + e.half_lat + eps) + 1):
+                for j in range(math.floor(e.west - e.half_lon - eps), math.floor(e.east + e.half_lon + eps) + 1):
+                    self._cells.setdefault((i, j), []).append(k)
 
     # ----------------------------------------------------------------------------- folder scan
     def _scan(self) -> list[_Entry]:
@@ -353,7 +360,7 @@ class DemSource:
         reason = np.full(lat.shape, NO_TILE, dtype=np.int8)
         finite = np.isfinite(lat) & np.isfinite(lon)
         open_ = finite.copy()
-        for e in self.entries:
+        for e in self._candidates(lat[finite], lon[finite]):
             m = open_ & (lat >= e.south) & (lat <= e.north) & (lon >= e.west) & (lon <= e.east)
             if not m.any():
                 continue
@@ -375,6 +382,18 @@ class DemSource:
         if rest.size:
             self._border(lat, lon, rest, h, reason)
         return h, reason
+
+    def _candidates(self, lat: np.ndarray, lon: np.ndarray) -> list[_Entry]:
+        """Entries that may hold any of the points, finest first."""
+        if lat.size == 0:
+            return []
+        if len(self.entries) <= 4:
+            return self.entries  # nothing to gain from the cell index
+        code = np.unique((np.floor(lat).astype(np.int64) + 90) * 400 + (np.floor(lon).astype(np.int64) + 180))
+        ks: set[int] = set()
+        for c in code.tolist():
+            ks.update(self._cells.get((c // 400 - 90, c % 400 - 180), ()))
+        return [self.entries[k] for k in sorted(ks)]
 
     def _border(self, lat, lon, idx, h, reason) -> None:
         for e in self.entries:

@@ -230,3 +230,20 @@ def test_geotiff_int16_nodata_and_projected_refused(tmp_path):
     assert d.height(la, lo) == pytest.approx(plane(la, lo, 49, 11), abs=1.5)
     assert d.height(lat[20], lon[20]) == pytest.approx(plane(lat[20], lon[20], 49, 11), abs=1.5)
     assert any("5 void posts" in m for m in d.issues)
+
+
+def test_many_tiles_cell_index(tmp_path):
+    """Ten tiles in the folder: each point still finds its own tile, across every border."""
+    for la in range(49, 51):
+        for lo in range(9, 14):  # the test plane stays above -500 m (plausible terrain) there
+            write_hgt(tmp_path, la, lo)
+    d = D.DemSource(tmp_path, max_cache_bytes=4 * 1201 * 1201 * 4)
+    rng = np.random.default_rng(2)
+    lat = 49 + 2 * rng.random(300)
+    lon = 9 + 5 * rng.random(300)
+    lat[:10] = 50.0  # exactly on a tile edge
+    lon[10:20] = 12.0
+    h = d.lookup(lat, lon)
+    assert np.all(np.isfinite(h))
+    assert np.max(np.abs(h - plane(lat, lon, 49, 11))) <= 0.5 + 1e-9
+    assert d.cached_bytes <= 4 * 1201 * 1201 * 4
