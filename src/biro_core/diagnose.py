@@ -11,7 +11,7 @@ Method (each choice says why):
   load), ∝ ω and T² (motor losses) — the fitted effects compete on shape, not only on size.
 - Significance must not reward over-fitting and must hold on rides the model already explains:
   (1) a BIC on the *effective* sample count (residuals are correlated in time; n_eff = duration /
-  2τ, τ the integrated autocorrelation time of the base residual) — ΔBIC < −10, or ΔBIC < 0 with a
+  2τ, τ the integrated autocorrelation time of the base residual) — ΔBIC < −10, or instead a
   held-out gain ≥ 10 % (a real trip's residual wanders for minutes: ~10 effective samples);
   (2) held-out validation: the ride is cut into alternating blocks A/B; the effect fitted on A must
   lower the error on B and vice versa, and lower the total held-out error by ≥ 2 %;
@@ -337,8 +337,8 @@ def evaluate_candidate(model: Model, ride: PreparedRide, name: str, base_power: 
     dead = [p for p, s in full.sensitivity.items() if s < 1e-3 * max(rmse0, 1.0)]
     matters = rmse_gain >= RMSE_GAIN_MIN or _energy_matters(ride, base_power, full.power, rmse0, n_eff)
     # a real car's residual wanders for minutes (traffic, a heater settling), so one trip holds only ~10
-    # effective samples and ΔBIC alone cannot pass; a strong, two-way held-out gain is evidence enough
-    strong_heldout = cv_gain >= CV_GAIN_STRONG and delta_bic < 0.0
+    # effective samples and ΔBIC cannot pass; a strong held-out gain in both halves is evidence enough
+    strong_heldout = cv_gain >= CV_GAIN_STRONG
     significant = (
         (delta_bic < DELTA_BIC_MAX or strong_heldout)
         and bool(folds_ok)
