@@ -387,6 +387,12 @@ class Supervisor:
                 c.state = "exited"
                 self.report(f"{c.spec.name} {why}; not required, not restarted", 1, c)
                 continue
+            if code == 2:  # run_node's "bad configuration": restarting cannot help
+                c.state = "failed"
+                self.exit_code = 1
+                self.report(f"{c.spec.name} exited with code 2 (bad configuration, see its message above); "
+                            "not restarted: stopping the graph", 2, c)
+                return False
             c.restarts = [t for t in c.restarts if now - t < self.config.window_s]
             if len(c.restarts) >= self.config.max_restarts:
                 c.state = "failed"
@@ -517,6 +523,12 @@ class LaunchDiagnostics:
         self._publish(children)
 
     def close(self) -> None:
+        from rclpy.duration import Duration
+
+        try:  # let the last events (e.g. "giving up") reach their subscribers before leaving
+            self._pub.wait_for_all_acked(Duration(seconds=1.0))
+        except Exception:
+            pass
         self._node.destroy_node()
         self._ctx.try_shutdown()
 

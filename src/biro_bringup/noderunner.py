@@ -14,6 +14,9 @@ Used by every `biro_*/node.py`:
     def main(argv: list[str] | None = None) -> int:
         return run_node(MyNode, argv)
 
+A ValueError or rclpy ParameterException while constructing the node (a bad parameter) is printed
+as one line and the process exits 2; the launcher does not restart a node that exits 2.
+
 A node ends the process itself (e.g. the CAN bridge at the end of a replayed log) by setting
 `node.finished = True` and optionally `node.exit_code`; `node.close()`, when defined, runs before
 the node is destroyed (the recorder closes its bag there).
@@ -50,6 +53,7 @@ def run_node(
     """
     import rclpy
     from rclpy.context import Context
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
@@ -69,7 +73,12 @@ def run_node(
     executor = None
     code = 0
     try:
-        node = node_factory(context=ctx) if _takes_context(node_factory) else node_factory()
+        try:
+            node = node_factory(context=ctx) if _takes_context(node_factory) else node_factory()
+        except (ValueError, ParameterException) as exc:  # a bad parameter: one line, exit 2
+            name = getattr(node_factory, "__name__", "node")
+            print(f"{name}: bad configuration: {exc}", file=sys.stderr, flush=True)
+            return 2
         executor = make_executor(ctx)
         executor.add_node(node)
         errors = 0

@@ -144,7 +144,7 @@ def test_node_command_line() -> None:
 @pytest.mark.timeout(60)
 def test_required_node_that_dies_is_restarted_up_to_the_limit(tmp_path: Path) -> None:
     marker = tmp_path / "m"
-    g = _graph(tmp_path, [_talker("crasher", marker, exit_after_s=0.3, exit_code=3),
+    g = _graph(tmp_path, [_talker("crasher", marker, exit_after_s=0.3, exit_code=4),
                           _talker("steady", marker)])
     t0 = time.monotonic()
     p = _launch(["--graph", str(g)])
@@ -263,13 +263,29 @@ def test_restarts_are_reported_on_diagnostics(tmp_path: Path, ros_context, spin_
         spin_until(ex, restarted, 40)
         spin_until(ex, lambda: any(s.name == "biro_launch" and "giving up" in s.message and s.level == b"\x02"
                                    for s in seen), 40)
+        assert p.wait(timeout=20) == 1
     finally:
         p.kill()
         p.communicate(timeout=10)
         ex.shutdown()
         node.destroy_node()
     events = [s.message for s in seen if s.name == "biro_launch"]
-    assert any("crasher exited with code 3; restarting in 0.2 s" in e for e in events), events
+    # (the first events may precede discovery of this listener)
+    assert any("crasher exited with code 3; restarting in" in e for e in events), events
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_node_with_bad_parameter_is_not_restarted(tmp_path: Path) -> None:
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("bad", marker, rate_hz=-5.0), _talker("good", marker)])
+    p = _launch(["--graph", str(g)])
+    out, _ = p.communicate(timeout=45)
+    assert p.returncode == 1, out
+    assert "bad configuration" in out and "rate_hz" in out, out
+    assert "bad exited with code 2 (bad configuration" in out and "restarting" not in out
+    assert "Traceback" not in out
+    assert not any(_alive(pid) for pid in _pids(marker, "good"))
 
 
 def test_cli_bad_input_exit_2(tmp_path: Path) -> None:
