@@ -70,11 +70,16 @@ def check_pressure(
         )
     idx = np.flatnonzero(ok)
     if idx.size > 1:
-        # frozen: runs of exactly equal consecutive valid values lasting longer than frozen_s
+        # frozen: runs of exactly equal consecutive valid values lasting longer than frozen_s —
+        # longer for a coarsely quantized logger (a 1 Pa step may truly not change for a while)
+        steps = np.abs(np.diff(p[idx]))
+        steps = steps[steps > 0]
+        resolution = float(np.min(steps)) if steps.size else 0.0
+        frozen_eff = frozen_s * max(1.0, resolution / 0.2)
         same = np.diff(p[idx]) == 0.0
         for a, b in _runs(same):
             i0, i1 = idx[a], idx[b]  # samples a..b (inclusive) all equal
-            if t_s[i1] - t_s[i0] > frozen_s:
+            if t_s[i1] - t_s[i0] > frozen_eff:
                 ok[i0 : i1 + 1] = False
                 report.add(
                     f"pressure_pa frozen at {p[i0]:.2f} Pa from t={t_s[i0]:.1f} s to t={t_s[i1]:.1f} s "

@@ -370,3 +370,19 @@ def test_clock_jump_and_nan_cells_degrade_gracefully():
     mid = slice(n // 5, -n // 5)
     assert np.sqrt(np.mean((r.slope[mid] - 0.04) ** 2)) < 0.003
     assert np.isfinite(r.slope).all() and np.isfinite(r.altitude_m).all()
+
+
+def test_coarse_pressure_resolution_is_not_called_frozen():
+    """A logger writing whole pascals: on a flat stretch the value may hold for seconds."""
+    cols, _h, _x = straight_ride(slope=0.0, length=400.0, drift_pa_per_h=0.0)
+    p = np.round(97_000.0 + np.random.default_rng(0).normal(0, 0.3, len(cols["t_s"])))
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[np.nan, p, np.nan]) != 0))
+    assert runs.max() > 30  # the data holds runs longer than frozen_s = 3 s at 10 Hz
+    ok = S.check_pressure(p, cols["t_s"], frozen_s=3.0, report=(rep := S.SourceReport()))
+    assert not any("frozen" in m for m in rep.messages), rep.messages
+    assert ok.all()
+    frozen = p.copy()
+    frozen[100:] = frozen[100]  # then it really freezes for 30 s
+    rep2 = S.SourceReport()
+    S.check_pressure(frozen, cols["t_s"], frozen_s=3.0, report=rep2)
+    assert any("frozen" in m for m in rep2.messages)
