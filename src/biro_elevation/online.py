@@ -93,6 +93,7 @@ class OnlineElevation:
         self.p_run_value: float | None = None  # frozen detection: value and start of the run
         self.t_p_run = 0.0
         self.frozen = False
+        self.p_res = math.inf  # smallest pressure step seen: the logger's resolution
         self.z_baro = 0.0
         self.anchor: tuple[float, float, float] | None = None  # track gate: lat, lon, distance
         self.pending: list[tuple[float, float, float]] = []
@@ -176,12 +177,17 @@ class OnlineElevation:
             return False
         # frozen: identical readings for longer than frozen_baro_s
         if self.p_run_value is not None and p == self.p_run_value:
-            if t - self.t_p_run > self.cfg.frozen_baro_s:
+            # longer for a coarsely quantized logger, as sources.check_pressure does
+            if t - self.t_p_run > self.cfg.frozen_baro_s * max(
+                1.0, (self.p_res if math.isfinite(self.p_res) else 0.0) / 0.2
+            ):
                 if not self.frozen:
                     self.frozen = True
                 self.counts["baro_frozen"] += 1
                 return False
             return False if self.frozen else self._baro(t, p)
+        if self.p_run_value is not None:
+            self.p_res = min(self.p_res, abs(p - self.p_run_value))
         self.p_run_value, self.t_p_run = p, t
         self.frozen = False
         return self._baro(t, p)
