@@ -188,12 +188,13 @@ def test_killed_node_restarts_and_graph_keeps_running(tmp_path: Path) -> None:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_all_nodes_in_bounded_time(tmp_path: Path, sig: signal.Signals) -> None:
     marker = tmp_path / "m"
-    g = _graph(tmp_path, [_talker("a", marker), _talker("b", marker), _talker("stubborn", marker, mode="stubborn")],
+    names = ("a", "b", "c", "d", "stubborn")  # five nodes: rclpy's own SIGINT handling failed 1 in 4 here
+    g = _graph(tmp_path, [_talker(n, marker, mode="stubborn" if n == "stubborn" else "talker") for n in names],
                shutdown={"sigint_timeout_s": 1.0, "sigterm_timeout_s": 2.0})
     p = _launch(["--graph", str(g)])
     try:
-        _wait_for(lambda: all(_pids(marker, n) for n in ("a", "b", "stubborn")), 25, "three nodes")
-        pids = [pid for n in ("a", "b", "stubborn") for pid in _pids(marker, n)]
+        _wait_for(lambda: all(_pids(marker, n) for n in names), 30, "five nodes")
+        pids = [pid for n in names for pid in _pids(marker, n)]
         time.sleep(0.5)
         t0 = time.monotonic()
         p.send_signal(sig)
@@ -207,6 +208,7 @@ def test_signal_stops_all_nodes_in_bounded_time(tmp_path: Path, sig: signal.Sign
     assert "stubborn still running: sending SIGTERM" in out  # it ignores SIGINT only
     assert took < 1.0 + 2.0 + 3.0, out
     assert not [pid for pid in pids if _alive(pid)]
+    assert "Traceback" not in out and "RCLError" not in out, out
 
 
 @pytest.mark.ros
