@@ -76,7 +76,8 @@ def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], 
     try:
         with AnyReader([bag], default_typestore=typestore()) as reader:
             conns = [c for c in reader.connections if c.topic in EXTRACT or c.topic == "/biro/rental"]
-            for conn, t_bag, raw in reader.messages(connections=conns):
+            # (AnyReader reads every connection when given none)
+            for conn, t_bag, raw in reader.messages(connections=conns) if conns else ():
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
                 except Exception:

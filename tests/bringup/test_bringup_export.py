@@ -122,7 +122,14 @@ def test_export_starts_where_both_streams_exist(tmp_path: Path) -> None:
 
 
 def test_export_bad_input_exit_2(tmp_path: Path) -> None:
-    cases = [tmp_path / "nope", tmp_path]
+    rec = RideRecorder(RecorderConfig(tmp_path / "other"), log=lambda t: None)  # a bag without the ride topics
+    ts = typestore()
+    TP = ts.types["sensor_msgs/msg/Temperature"]
+    msg = TP(header=_stamp(ts, T0), temperature=5.0, variance=0.0)
+    rec.on_message("/biro/ambient_temperature", "sensor_msgs/msg/Temperature",
+                   ts.serialize_cdr(msg, "sensor_msgs/msg/Temperature"), int(T0 * 1e9))
+    rec.close()
+    cases = [tmp_path / "nope", tmp_path, rec.bags[0]]
     for bag in cases:
         cmd = [sys.executable, "-m", "biro_core.cli", "export", str(bag), "--csv", str(tmp_path / "o.csv")]
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
