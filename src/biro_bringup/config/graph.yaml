@@ -33,6 +33,8 @@ nodes:
   - name: elevation
     module: biro_elevation.node
     params: ../../biro_elevation/config/elevation.yaml   # the elevation engineer's documented file
+    parameters:
+      queue_depth: 5000               # as the bridge: no loss at 20x if the node stalls briefly
     required: true
   - name: dynamics
     module: biro_dynamics.node
