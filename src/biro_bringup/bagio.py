@@ -298,7 +298,8 @@ class RideRecorder:
     _ride_clock: int | None = None
     _last_t: int = 0
     _last_flush: float = 0.0
-    counts: dict[str, int] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)  # written, per topic
+    received: dict[str, int] = field(default_factory=dict)  # handed in, per topic
 
     @property
     def current(self) -> Path | None:
@@ -358,6 +359,7 @@ class RideRecorder:
         """Record one serialized (CDR) message received at `t_ns` (node clock) with its header
         stamp `header_ns` (None if it has none); for /biro/motor also its vehicle_speed_mps,
         which drives the ride splitting."""
+        self.received[topic] = self.received.get(topic, 0) + 1
         t_bag = self.bag_time(topic, t_ns, header_ns)
         if t_bag is None:
             if len(self._early) < self.config.early_limit:
@@ -368,6 +370,7 @@ class RideRecorder:
         if self._early:
             early, self._early = self._early, []
             for e in early:
+                self.received[e.topic] -= 1  # counted when it came in
                 self.on_message(e.topic, e.msgtype, e.data, t_bag)
         p = _Pending(topic, msgtype, bytes(data), t_bag)
         t_ns = t_bag

@@ -50,6 +50,8 @@ class RecorderNode(Node):
                                 choices=["header", "receive"]),
         )
         self.discover = declare(self, "discover_topics", True, "also record other topics that appear")
+        discover_period = declare(self, "discover_period_s", 5.0, "how often the ROS graph is checked for new topics",
+                                  min_value=0.1, max_value=600.0)
         self.rec = RideRecorder(cfg, log=self.get_logger().info)
         self.store = typestore()
         depth = declare(self, "queue_depth", 5000, "subscription queue per topic (a stalled recorder loses "
@@ -64,7 +66,7 @@ class RecorderNode(Node):
         # query the graph 20x as often, stall the callbacks and overflow the subscription queues.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(max(cfg.flush_interval_s, 0.05), self._flush, clock=steady)
-        self.create_timer(5.0, self._discover, clock=steady)
+        self.create_timer(discover_period, self._discover, clock=steady)
         self.diag_pub = self.create_publisher(diag_type(), "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
 

@@ -76,6 +76,40 @@ def test_recorder_node_writes_typed_values(tmp_path: Path, ros_context, spin_unt
     assert all((b.voltage, b.current) == (47.5, -31.25) and b.percentage == pytest.approx(0.8) for b in batt)
 
 
+@pytest.mark.timeout(60)
+def test_recorder_records_discovered_topics(tmp_path: Path, ros_context, spin_until) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosbags.highlevel import AnyReader
+    from std_msgs.msg import String
+
+    from biro_bringup.bagio import typestore
+    from biro_bringup.recorder import RecorderNode
+
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("discover_period_s", value=0.2)])
+    pub_node = Node("extra_pub", context=ros_context)
+    pub = pub_node.create_publisher(String, "/extra/notes", 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(rec)
+    ex.add_node(pub_node)
+    try:
+        spin_until(ex, lambda: "/extra/notes" in rec.subs and pub.get_subscription_count() > 0, 20)
+        for i in range(5):
+            pub.publish(String(data=f"note {i}"))
+        # (held until a ride message gives the ride clock, or the bag closes)
+        spin_until(ex, lambda: rec.rec.received.get("/extra/notes", 0) == 5, 10)
+    finally:
+        rec.close()
+        ex.shutdown()
+        rec.destroy_node()
+        pub_node.destroy_node()
+    with AnyReader([p for p in tmp_path.iterdir() if p.is_dir()], default_typestore=typestore()) as r:
+        notes = [r.deserialize(raw, c.msgtype).data for c, _, raw in r.messages() if c.topic == "/extra/notes"]
+    assert notes == [f"note {i}" for i in range(5)]
+
+
 @pytest.mark.timeout(90)
 def test_recorder_process_survives_kill_9(tmp_path: Path) -> None:
     from rosbags.highlevel import AnyReader
