@@ -66,8 +66,12 @@ class PlayerNode(Node):
         depth = declare(self, "queue_depth", 5000, "publisher queue per topic (reliable, keep last)",
                         min_value=10, max_value=100000)
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        skip = set(declare(self, "skip_topics", ["/diagnostics", "/clock"],
+                           "recorded topics not to publish (old diagnostics would pose as live ones)"))
         self.pubs: dict[int, Any] = {}
         for conn in self.reader.connections:
+            if conn.topic in skip:
+                continue
             try:
                 self.pubs[conn.id] = self.create_publisher(message_class(conn.msgtype), conn.topic, qos)
             except (ImportError, AttributeError, ValueError) as exc:
