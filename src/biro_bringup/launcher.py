@@ -354,12 +354,16 @@ class Supervisor:
         if sources and others and self.diag is not None:
             t0 = time.monotonic()
             missing = self.diag.wait_for_nodes(others, self.config.startup_timeout_s,
-                                               alive=lambda: all(c.proc.poll() is None for c in self.children
-                                                                 if c.proc is not None))
+                                               alive=lambda: not self.stop_requested and all(
+                                                   c.proc.poll() is None for c in self.children if c.proc is not None))
+            if self.stop_requested:
+                return
             if missing:
                 self.report(f"{', '.join(missing)} not up after {time.monotonic() - t0:.1f} s; starting the "
                             "replay anyway", 1)
         for c in sources:
+            if self.stop_requested:
+                return
             self._spawn(c)
             self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module}")
 
@@ -383,6 +387,12 @@ class Supervisor:
                 self.report(f"{c.spec.name} finished the replay; stopping the graph in {self.config.drain_s:g} s")
                 return False
             why = _describe_exit(code)
+            if c.spec.role in ("can_source", "bag_source") and self._replaying(c):
+                # Restarting would replay the ride again from its start (duplicates in the bag).
+                c.state = "failed"
+                self.exit_code = 1
+                self.report(f"{c.spec.name} {why} during the replay; not restarted: stopping the graph", 2, c)
+                return False
             if not c.spec.required:
                 c.state = "exited"
                 self.report(f"{c.spec.name} {why}; not required, not restarted", 1, c)

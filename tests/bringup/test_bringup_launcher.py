@@ -290,6 +290,21 @@ def test_node_with_bad_parameter_is_not_restarted(tmp_path: Path) -> None:
     assert not any(_alive(pid) for pid in _pids(marker, "good"))
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_replay_source_crash_is_not_replayed_again(tmp_path: Path) -> None:
+    marker = tmp_path / "m"
+    log = tmp_path / "ride.log"
+    log.write_text("(0.000000) can0 100#00\n")
+    g = _graph(tmp_path, [_talker("source", marker, role="can_source", exit_after_s=0.5, exit_code=5),
+                          _talker("other", marker)])
+    p = _launch(["--graph", str(g), "--replay", str(log)])
+    out, _ = p.communicate(timeout=40)
+    assert p.returncode == 1, out
+    assert "source exited with code 5 during the replay; not restarted" in out
+    assert len(_pids(marker, "source")) == 1
+
+
 def test_cli_bad_input_exit_2(tmp_path: Path) -> None:
     for args in (["--replay", str(tmp_path / "missing.log")], ["--params", str(tmp_path / "none.yaml")],
                  ["--rate", "0", "--replay", str(tmp_path)]):
