@@ -28,9 +28,11 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   log "installing build tools with apt-get: ${need_apt[*]}"
   SUDO=""
   [ "$(id -u)" -eq 0 ] || SUDO="sudo"
-  $SUDO apt-get update -q
+  $SUDO apt-get update -q || log "apt-get update failed; trying the install anyway"
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q --no-install-recommends "${need_apt[@]}"
 fi
+
+[ -n "${SETUP_TOOLS_ONLY:-}" ] && exit 0  # (tests: stop after the build-tool check)
 
 if [ ! -x "$VENV/bin/python" ]; then
   log "creating $VENV"
