@@ -121,14 +121,24 @@ def table(title: str, head: list[str], rows: list[list]) -> None:
         print("| " + " | ".join(str(x) for x in r) + " |")
 
 
-def leave_one_out(work: Path, base_profile: Path, trips: list[str]) -> dict[str, float]:
-    """Each trip predicted by the final structure calibrated on the other trips (aux given)."""
-    prof = load_profile(str(base_profile))
-    all_rides = rides(work, trips, prof)
-    model = Model(prof).with_effect("cold_road_load")
+# the simple calibrated model of the issue's reference, on our data and pipeline: constant drive-train
+# efficiencies + idle power, coast-down road load with free A and C, a cold road-load term
+SIMPLE_MODEL = ["inertia", "road_load", "grade", "drive_efficiency", "battery_resistance", "regen", "cold_road_load"]
+FREE_SIMPLE = ["drive_efficiency", "road_load.f0_n", "road_load.f2_n_s2_per_m2", "cold_road_load"]
+
+
+def leave_one_out(work: Path, base_profile: Path, trips: list[str], simple: bool = False) -> dict[str, float]:
+    """Each trip predicted by the final structure (or the simple one) calibrated on the other trips."""
     from biro_core.fit import parse_free
 
-    free = parse_free(model, FREE_FINAL)
+    prof = load_profile(str(base_profile))
+    all_rides = rides(work, trips, prof)
+    if simple:
+        model = Model(prof, SIMPLE_MODEL, {"inertia": {"rotating_mass_factor": 1.05}, **START_EFFECTS})
+        free = parse_free(model, FREE_SIMPLE)
+    else:
+        model = Model(prof).with_effect("cold_road_load")
+        free = parse_free(model, FREE_FINAL)
     out = {}
     for i, (name, ride) in enumerate(all_rides):
         train = all_rides[:i] + all_rides[i + 1 :]
@@ -214,7 +224,7 @@ def main() -> int:
     print("\n".join("    " + line for line in log.strip().splitlines()))
 
     # 5. heating hidden
-    rows, ok = [], 0
+    rows, ok, aux_pairs = [], 0, {}
     for trip in WINTER:
         out = work / f"{trip}.noaux.json"
         quiet(["diagnose", str(work / f"{trip}_noaux.csv"), "--profile", str(final), "--json", str(out)])
@@ -227,6 +237,7 @@ def main() -> int:
         al = next((c for c in d["candidates"] if c["effect"] == "aux_load"), None)
         fitted = al["params"].get("power_w", float("nan")) if al else float("nan")
         err = fitted - logged
+        aux_pairs[trip] = (logged, fitted)
         good = abs(err) <= max(0.3 * logged, 350.0)
         ok += good and bool(sig) and sig[0]["effect"] == "aux_load"
         rows.append([trip, sig[0]["effect"] if sig else "—", f"{logged:.0f}", f"{fitted:.0f}", f"{err:+.0f}",
@@ -240,19 +251,80 @@ def main() -> int:
     # 6. leave-one-out
     if not args.skip_loo:
         t1 = time.time()
-        loo = leave_one_out(work, summer, SUMMER + WINTER)
-        table("6. Leave-one-out over all 27 trips (calibrated on the other 26, aux given)",
-              ["trip", "energy error %"], [[n, f"{e:+.1f}"] for n, e in loo.items()])
-        a = np.abs(np.array(list(loo.values())))
-        print(f"\nleave-one-out: median |error| {np.median(a):.1f} %, p90 {np.percentile(a, 90):.1f} %, "
-              f"mean {np.mean(a):.1f} % ({time.time() - t1:.0f} s). Reference: FASTSim 3.1 6.9–7.9 % / 15 %, "
-              f"simple calibrated cold road-load model 3.5 % / 9.4 %; ratio median {np.median(a) / 3.5:.2f}, "
-              f"p90 {np.percentile(a, 90) / 9.4:.2f}")
+        loo = leave_one_out(work, start, SUMMER + WINTER)
+        simple = leave_one_out(work, start, SUMMER + WINTER, simple=True)
+        trust = {t: aux_trust(work, t, p_summer) for t in SUMMER + WINTER}
+        table("6. Leave-one-out over all 27 trips (calibrated on the other 26 from the start profile, aux given)",
+              ["trip", "energy error % (bmw_i3 structure)", "simple model %", "logged aux"],
+              [[n, f"{e:+.1f}", f"{simple[n]:+.1f}", trust[n] or "plausible"] for n, e in loo.items()])
+        for tag, errs in (("bmw_i3 structure", loo), ("simple model", simple)):
+            a = np.abs(np.array(list(errs.values())))
+            ok = np.abs(np.array([e for n, e in errs.items() if not trust[n]]))
+            print(f"\nleave-one-out, {tag}: median |error| {np.median(a):.1f} %, p90 {np.percentile(a, 90):.1f} %, "
+                  f"mean {np.mean(a):.1f} %; on the {ok.size} trips with plausible logged aux: median "
+                  f"{np.median(ok):.1f} %, p90 {np.percentile(ok, 90):.1f} %. Reference: FASTSim 3.1 6.9–7.9 % / 15 %, "
+                  f"simple calibrated cold road-load model 3.5 % / 9.4 %; ratio median {np.median(a) / 3.5:.2f}, "
+                  f"p90 {np.percentile(a, 90) / 9.4:.2f}")
+        print(f"({time.time() - t1:.0f} s)")
 
+    plot(ROOT / "docs" / "img" / "real-winter.png", base_err, after, aux_pairs)
     if args.write_profile:
         write_profile(final, ROOT / "src" / "biro_core" / "profiles" / "bmw_i3.yaml")
     print(f"\ntotal {time.time() - t0:.0f} s")
     return 0
+
+
+def plot(path: Path, before: dict, after: dict, aux: dict) -> None:
+    """Winter energy error before/after the named effect; hidden heating: fitted aux_load against the log."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    x = np.arange(len(before))
+    a1.bar(x - 0.2, list(before.values()), 0.4, label="summer profile")
+    a1.bar(x + 0.2, [after[k] for k in before], 0.4, label="+ cold_road_load (fitted jointly)")
+    a1.axhspan(-5, 5, color="0.9", zorder=0)
+    a1.set_xticks(x, [k[4:] for k in before])
+    a1.set_ylabel("energy error, % of measured")
+    a1.set_title("Winter trips (heating given)")
+    a1.legend(fontsize=8)
+    lg = np.array([v[0] for v in aux.values()])
+    ft = np.array([v[1] for v in aux.values()])
+    a2.plot(lg, ft, "o")
+    for k, (u, v) in aux.items():
+        a2.annotate(k[4:], (u, v), fontsize=7)
+    g = np.linspace(0, lg.max() * 1.1, 10)
+    a2.plot(g, g, "k-", lw=0.8)
+    a2.fill_between(g, g - np.maximum(0.3 * g, 350), g + np.maximum(0.3 * g, 350), color="0.9")
+    a2.set_xlabel("logged heating + A/C, mean W")
+    a2.set_ylabel("aux_load fitted by biro diagnose, W")
+    a2.set_title("Winter trips, heating hidden (--no-aux)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def aux_trust(work: Path, trip: str, profile) -> str:
+    """'' when the logged aux fits the battery power while parked, else why not (a data check, no model fit):
+    parked, the battery must supply the logged aux plus the car's idle draw (≈ 0.5 kW in every winter trip)."""
+    tel = load_ride(work / f"{trip}.csv")
+    if "left out" in tel.meta.get("aux_source", ""):
+        return "heating channel dropped by the importer"
+    ride = prepare_ride(tel, profile)
+    parked = ride.inputs.speed < 0.05
+    w = ride.weights * parked
+    if w.sum() < 10.0:
+        return ""
+    excess = float(np.sum(w * (ride.measured_power - ride.inputs.aux_known_w)) / w.sum())
+    if excess < 0.0:
+        return f"aux above the battery power while parked ({excess:+.0f} W)"
+    if excess > 1200.0:
+        return f"battery {excess:.0f} W above the logged aux while parked"
+    return ""
 
 
 def write_profile(final: Path, dest: Path) -> None:
