@@ -50,6 +50,7 @@ class NodeSpec:
     overrides: dict[str, Any] = field(default_factory=dict)  # -p name:=value, after the files
     required: bool = True
     role: str = ""
+    ready: str = "started"  # replay waits for: "started" (in the ROS graph) or "subscribed" (has subscriptions)
 
     def command(self, python: str = sys.executable) -> list[str]:
         cmd = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
@@ -138,7 +139,7 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         where = f"{path}: nodes[{i}]"
         if not isinstance(raw, dict):
             raise BiroInputError(f"{where}: must be a mapping with name and module")
-        bad = set(raw) - {"name", "module", "params", "remaps", "required", "role", "parameters"}
+        bad = set(raw) - {"name", "module", "params", "remaps", "required", "role", "parameters", "ready"}
         if bad:
             raise BiroInputError(f"{where}: unknown key(s) {sorted(bad)}")
         name, module = raw.get("name"), raw.get("module")
@@ -163,12 +164,15 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         role = raw.get("role", "") or ""
         if role not in ROLES:
             raise BiroInputError(f"{where}: 'role' must be one of {ROLES[1:]}, got {role!r}")
+        ready = raw.get("ready", "started")
+        if ready not in ("started", "subscribed"):
+            raise BiroInputError(f"{where}: 'ready' must be 'started' or 'subscribed', got {ready!r}")
         overrides = raw.get("parameters") or {}
         if not isinstance(overrides, dict):
             raise BiroInputError(f"{where}: 'parameters' must be a mapping")
         nodes.append(NodeSpec(name=name, module=module, params=files, remaps={str(k): str(v) for k, v in
                               remaps.items()}, overrides=dict(overrides), required=bool(raw.get("required", True)),
-                              role=role))
+                              role=role, ready=ready))
     return GraphConfig(
         nodes=nodes, discovery_range=rng, static_peers=[str(p) for p in peers], domain_id=domain,
         max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
@@ -247,7 +251,7 @@ def plan(
     out: list[NodeSpec] = []
     for spec in config.nodes:
         s = NodeSpec(name=spec.name, module=spec.module, params=list(spec.params), remaps=dict(spec.remaps),
-                     overrides=dict(spec.overrides), required=spec.required, role=spec.role)
+                     overrides=dict(spec.overrides), required=spec.required, role=spec.role, ready=spec.ready)
         if params_override is not None:
             s.params.append(params_override)
         if s.role == "recorder":
@@ -350,7 +354,7 @@ class Supervisor:
             if c not in sources:
                 self._spawn(c)
                 self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module}")
-        others = [c.spec.name for c in self.children if c not in sources]
+        others = {c.spec.name: c.spec.ready for c in self.children if c not in sources}
         if sources and others and self.diag is not None:
             t0 = time.monotonic()
             missing = self.diag.wait_for_nodes(others, self.config.startup_timeout_s,
@@ -515,13 +519,26 @@ class LaunchDiagnostics:
             sts.append(status("biro_launch", level, event))
         self._pub.publish(array(self._node.get_clock().now().to_msg(), *sts))
 
-    def wait_for_nodes(self, names: Sequence[str], timeout_s: float, alive: Callable[[], bool]) -> list[str]:
-        """Wait until all `names` are in the ROS graph; return those still missing at the timeout
-        (or as soon as a child died: the supervisor handles that)."""
+    def wait_for_nodes(self, ready: dict[str, str], timeout_s: float, alive: Callable[[], bool]) -> list[str]:
+        """Wait until every node is ready: in the ROS graph ("started") or also subscribed to a
+        topic of ours ("subscribed": a node shows up before its __init__ has created its
+        subscriptions, and what is published before they match is lost). Returns the nodes not
+        ready at the timeout (or as soon as a child died: the supervisor handles that)."""
         deadline = time.monotonic() + timeout_s
+        system = {"/clock", "/parameter_events", "/rosout"}
         while True:
-            have = {n for n, _ns in self._node.get_node_names_and_namespaces()}
-            missing = [n for n in names if n not in have]
+            nodes = dict(self._node.get_node_names_and_namespaces())
+            missing = []
+            for name, how in ready.items():
+                if name not in nodes:
+                    missing.append(name)
+                elif how == "subscribed":
+                    try:
+                        subs = self._node.get_subscriber_names_and_types_by_node(name, nodes[name])
+                    except Exception:
+                        subs = []
+                    if not any(topic not in system for topic, _types in subs):
+                        missing.append(name)
             if not missing or time.monotonic() > deadline or not alive():
                 return missing
             time.sleep(0.1)

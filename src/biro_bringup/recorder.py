@@ -53,15 +53,15 @@ class RecorderNode(Node):
         discover_period = declare(self, "discover_period_s", 5.0, "how often the ROS graph is checked for new topics",
                                   min_value=0.1, max_value=600.0)
         self.rec = RideRecorder(cfg, log=self.get_logger().info)
-        self.store = typestore()
         depth = declare(self, "queue_depth", 5000, "subscription queue per topic (a stalled recorder loses "
                         "nothing until it is full)", min_value=10, max_value=100000)
         self.qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.subs: dict[str, Any] = {}
         self.errors = 0
         self.last_error = ""
-        for topic, msgtype in GRAPH_TOPICS.items():
+        for topic, msgtype in GRAPH_TOPICS.items():  # first: what arrives meanwhile waits in the queues
             self._subscribe(topic, msgtype)
+        self.store = typestore()  # parses the .msg files: ~0.5 s
         # Wall-clock timers even with use_sim_time: a 20x /clock would otherwise flush (fsync) and
         # query the graph 20x as often, stall the callbacks and overflow the subscription queues.
         steady = Clock(clock_type=ClockType.STEADY_TIME)

@@ -66,6 +66,7 @@ def _wait_for(pred, timeout: float, what: str) -> None:
 def test_default_graph_plans_bridge_in_log_mode_and_recorder(tmp_path: Path) -> None:
     cfg = load_graph()
     assert cfg.discovery_range == "LOCALHOST"
+    assert {n.name: n.ready for n in cfg.nodes}["recorder"] == "subscribed"
     log = tmp_path / "ride.log"
     log.write_text("(0.0) can0 100#00\n")
     specs = plan(cfg, replay=log, rate=7.5, record=tmp_path / "rec", available=lambda m: True, warn=lambda t: None)

@@ -35,14 +35,17 @@ nodes:
     params: ../../biro_elevation/config/elevation.yaml   # the elevation engineer's documented file
     parameters:
       queue_depth: 5000               # as the bridge: no loss at 20x if the node stalls briefly
+    ready: subscribed                 # replay starts once its subscriptions exist
     required: true
   - name: dynamics
     module: biro_dynamics.node
     params: dynamics.yaml
+    ready: subscribed                 # replay starts once its subscriptions exist
     required: true
   - name: recorder
     module: biro_bringup.recorder
     params: recorder.yaml
+    ready: subscribed                 # replay starts once its subscriptions exist
     required: true
     role: recorder                    # started only with --record DIR
   - name: bag_player
