@@ -194,8 +194,8 @@ def main() -> int:
 
     # 3b. joint
     winter_rides = rides(work, WINTER, p_summer)
-    joint = diagnose_rides(winter_rides, m_summer)
-    table("3b. Winter trips jointly (one parameter set for all 11 trips, held out by trips)",
+    joint = diagnose_rides(winter_rides, m_summer)  # what `biro fit B… --profile summer.yaml --rank` prints
+    table("3b. Winter trips jointly: `biro fit TripB02.csv … TripB20.csv --profile summer.yaml --rank`",
           ["candidate", "significant", "params", "ΔBIC", "held-out gain", "rides better held out",
            "median error after %"],
           [[c.effect, c.significant, ", ".join(f"{k}={v:.4g}" for k, v in c.params.items()), f"{c.delta_bic:.0f}",

@@ -15,7 +15,7 @@ import pytest
 from i3_trips import FREE_SUMMER, SUMMER, WINTER
 
 from biro_core.cli import main
-from biro_core.diagnose import diagnose_rides, terminal_power
+from biro_core.diagnose import terminal_power
 from biro_core.fit import energy_error_pct, fit_profile, parse_free
 from biro_core.model import Model
 from biro_core.profile import load_profile
@@ -62,17 +62,20 @@ def test_winter_error_named_effect_and_error_after(i3_trips, summer_profile, tmp
     # per trip, the diagnosis names an effect that adds winter energy on most trips
     assert sum(t in ("cold_road_load", "aux_load") for t in tops.values()) >= 7, tops
     # step 2: jointly over the winter trips (one value for all), cold_road_load is named first
-    rides = [(t, prepare_ride(load_ride(i3_trips / f"{t}.csv"), prof)) for t in WINTER]
-    joint = diagnose_rides(rides, Model(prof))
-    assert joint[0].effect == "cold_road_load" and joint[0].significant, [(c.effect, c.significant) for c in joint]
-    k = joint[0].params["per_kelvin"]
+    js = tmp_path / "joint.json"
+    assert main(["fit", *_csv(i3_trips, WINTER), "--profile", str(summer_profile), "--rank", "--json", str(js)]) == 0
+    joint = json.loads(js.read_text())["candidates"]
+    assert joint[0]["effect"] == "cold_road_load" and joint[0]["significant"], joint
+    assert all(c["effect"] != "wind" for c in joint)  # no heading in the TUM logs: wind cannot be judged jointly
+    k = joint[0]["params"]["per_kelvin"]
     assert 0.005 < k < 0.04  # physical: +7–60 % road load at 5 °C
     # step 3: adding it (`biro fit … --add cold_road_load`), the winter error falls within ±5 % median
     winter = tmp_path / "winter.yaml"
     assert main(["fit", *_csv(i3_trips, WINTER), "--profile", str(summer_profile), "--add", "cold_road_load",
                  "--free", "cold_road_load", "--out", str(winter)]) == 0
     m_w = Model(load_profile(str(winter)))
-    after = [energy_error_pct(r, terminal_power(m_w, r.inputs)) for _n, r in rides]
+    rides = [prepare_ride(load_ride(i3_trips / f"{t}.csv"), prof) for t in WINTER]
+    after = [energy_error_pct(r, terminal_power(m_w, r.inputs)) for r in rides]
     assert abs(float(np.median(after))) <= 5.0, after
     assert float(np.median(np.abs(after))) < 0.5 * float(np.median(np.abs(list(errors.values()))))
 

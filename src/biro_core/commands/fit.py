@@ -1,14 +1,20 @@
-"""`biro fit RIDES... --profile P --out P2.yaml`: calibrate a profile's parameters on several rides."""
+"""`biro fit RIDES... --profile P --out P2.yaml`: calibrate a profile's parameters on several rides.
+
+`biro fit RIDES... --profile P --rank [--json OUT.json]` instead diagnoses the rides jointly: which missing
+catalog effect, with ONE set of values for all rides, explains them (`biro_core.diagnose.diagnose_rides`)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from biro_core.effects import parse_effect_spec
+from biro_core.errors import BiroInputError
 from biro_core.fit import fit_profile, parse_free
 from biro_core.model import Model
 from biro_core.profile import load_profile, profile_from_dict
@@ -18,7 +24,22 @@ from biro_core.ride import load_ride, prepare_ride
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("rides", nargs="+", metavar="RIDE", help="telemetry CSVs, bags or candump logs")
     parser.add_argument("--profile", required=True, help="the profile to start from (bundled name or YAML)")
-    parser.add_argument("--out", required=True, metavar="P2.yaml", help="write the calibrated profile here")
+    parser.add_argument("--out", metavar="P2.yaml", help="write the calibrated profile here (required unless --rank)")
+    parser.add_argument(
+        "--rank",
+        action="store_true",
+        help="rank the missing catalog effects jointly over the rides (one value set for all) instead of fitting",
+    )
+    parser.add_argument("--json", metavar="OUT.json", help="with --rank: write the ranking as JSON")
+    parser.add_argument(
+        "--loss",
+        default="linear",
+        choices=["linear", "soft_l1", "huber", "cauchy"],
+        help="least-squares loss; a robust one limits badly logged stretches (default linear)",
+    )
+    parser.add_argument(
+        "--f-scale", type=float, default=1000.0, metavar="W", help="robust loss scale, W (default 1000)"
+    )
     parser.add_argument(
         "--free",
         action="append",
@@ -42,13 +63,22 @@ def run(args: argparse.Namespace) -> int:
     for text in args.add:
         spec = parse_effect_spec(text)
         model = model.with_effect(spec.name, spec.values)
-    free = parse_free(model, args.free)
+    if not args.rank and not args.out:
+        raise BiroInputError("--out P2.yaml is required (or --rank to diagnose the rides jointly)")
+    if not (args.f_scale > 0 and math.isfinite(args.f_scale)):
+        raise BiroInputError(f"--f-scale {args.f_scale:g}: must be a positive number of watts")
+    free = None if args.rank else parse_free(model, args.free)
     rides = []
     for path in args.rides:
         tel = load_ride(path)
         rides.append((Path(path).name, prepare_ride(tel, profile)))
         print(f"read {path}: {rides[-1][1].duration_s:.0f} s", file=sys.stderr)
-    result = fit_profile(model, rides, free, progress=lambda n: print(f"  … {n} evaluations", file=sys.stderr))
+    if args.rank:
+        return _rank(model, rides, args.json)
+    result = fit_profile(
+        model, rides, free, progress=lambda n: print(f"  … {n} evaluations", file=sys.stderr),
+        loss=args.loss, f_scale_w=args.f_scale,
+    )
     data = profile.to_dict()
     data["name"] = args.name or profile.name
     data["model"] = result.model.names
@@ -74,4 +104,25 @@ def run(args: argparse.Namespace) -> int:
     if result.at_bound:
         print(f"at a bound (the rides push it to its physical limit): {', '.join(result.at_bound)}")
     print(f"wrote {args.out}")
+    return 0
+
+
+def _rank(model: Model, rides: list, json_out: str | None) -> int:
+    from biro_core.diagnose import diagnose_rides
+
+    ranked = diagnose_rides(rides, model)
+    print(f"{'candidate':<16} {'significant':>11} {'ΔBIC':>8} {'held-out gain':>14} {'rides better':>13}  params")
+    for c in ranked:
+        params = ", ".join(f"{k}={v:.4g}" for k, v in c.params.items())
+        print(
+            f"{c.effect:<16} {str(c.significant):>11} {c.delta_bic:>8.0f} {100 * c.heldout_gain:>13.1f}% "
+            f"{c.rides_improved_heldout:>6}/{c.rides_judged:<6}  {params}"
+        )
+    if json_out:
+        data = {
+            "model": {"effects": model.names},
+            "rides": [n for n, _ in rides],
+            "candidates": [c.to_json() for c in ranked],
+        }
+        Path(json_out).write_text(json.dumps(data, indent=2, allow_nan=False), encoding="utf-8")
     return 0
