@@ -4,19 +4,27 @@ Subscribes /biro/motor (MotorState: speed, the sample clock), /biro/battery (Bat
 current negative when discharging — flipped here to the core's positive-discharging), /biro/elevation
 (slope, positive uphill, and its std), /biro/ambient_temperature (°C), /biro/pressure (Pa),
 /biro/gnss (course), /biro/rental (crew mass). Publishes /biro/energy (EnergyEstimate) at
-`publish_rate_hz` and /diagnostics at 1 Hz. The estimate is the offline evaluation's, one
-half-window (1 s) late. Counters are saved to `state_file` and restored at start when sane, so a
-restarted node resumes its SOC and energies.
+`publish_rate_hz` of bus time (so a 20x replay still gives 10 estimates per ride second) and
+/diagnostics at 1 Hz. The estimate is the offline evaluation's, one half-window (1 s) late.
+
+Inputs are paired by their header stamps, not by arrival order: a motor sample waits (up to
+`pairing_wait_s` of bus time) until the battery data of its instant has arrived, then takes the
+latest message of every slower topic stamped at or before it — exactly what `biro export` writes
+for the same bag, so the live and the offline numbers agree. Counters are saved to `state_file`
+and restored at start when sane, so a restarted node resumes its SOC and energies.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import sys
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -53,6 +61,8 @@ class DynamicsNode(Node):
             "ambient": declare(self, "ambient_timeout_s", 5.0, "temperature/pressure older than this are unused",
                                min_value=0.01, max_value=600.0),
         }
+        self.pairing_wait = declare(self, "pairing_wait_s", 1.0, "how long (bus time) a motor sample waits for its "
+                                    "battery data before it is used without", min_value=0.0, max_value=10.0)
         try:
             self.model = Model(load_profile(profile))
         except BiroInputError as exc:
@@ -61,7 +71,10 @@ class DynamicsNode(Node):
         self.restore_msg = "waiting for the first sample" if self.state_file else "state not persisted"
         self._restored = not self.state_file
         self.latest: Estimate | None = None
-        self.last: dict[str, tuple[float, Any]] = {}
+        self.last: dict[str, tuple[float, Any]] = {}  # newest message of each input (for /diagnostics)
+        self.history: dict[str, deque[tuple[float, Any]]] = {}  # recent messages of each input, by stamp
+        self.pending: deque[tuple[float, float]] = deque()  # motor samples (t, speed) waiting for inputs
+        self._last_pub_t = -math.inf
         self.rejected_stamps = 0
         self.samples = 0
         self._last_save = time.monotonic()
@@ -78,17 +91,34 @@ class DynamicsNode(Node):
         for topic, typ, key in (("/biro/battery", BatteryState, "battery"), ("/biro/elevation", ElevationEstimate,
                                 "elevation"), ("/biro/ambient_temperature", Temperature, "temperature"),
                                 ("/biro/pressure", FluidPressure, "pressure"), ("/biro/gnss", GnssStatus, "gnss")):
-            self.create_subscription(typ, topic, lambda m, k=key: self.last.__setitem__(k, (stamp_s(m), m)), qos)
+            self.create_subscription(typ, topic, lambda m, k=key: self.on_input(k, m), qos)
         self.create_subscription(RentalInfo, "/biro/rental", self.on_rental, qos)
         self.pub = self.create_publisher(EnergyEstimate, "/biro/energy", qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0 / self.rate, self.publish)
-        self.create_timer(1.0, self.publish_diagnostics)
+        self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _fresh(self, key: str, t: float, timeout: float) -> Any:
-        """The latest message of `key` if its stamp is within `timeout` of bus time t, else None."""
-        item = self.last.get(key)
-        return item[1] if item is not None and abs(t - item[0]) <= timeout else None
+    def on_input(self, key: str, msg: Any) -> None:
+        t = stamp_s(msg)
+        self.last[key] = (t, msg)
+        hist = self.history.setdefault(key, deque())
+        if hist and t < hist[-1][0]:
+            hist.clear()  # the clock went back: the older history belongs to another time line
+        hist.append((t, msg))
+        keep = 3.0 if key == "battery" else 10.0  # bus seconds: beyond every timeout + pairing wait
+        while len(hist) > 2 and hist[1][0] < t - keep:
+            hist.popleft()
+        if key == "battery":
+            self._drain()
+
+    def _at(self, key: str, t: float, timeout: float) -> Any:
+        """The latest message of `key` stamped at or before bus time t (within `timeout`), else None."""
+        hist = self.history.get(key)
+        if not hist:
+            return None
+        i = bisect.bisect_right([h[0] for h in hist], t + 1e-9) - 1
+        if i < 0 or t - hist[i][0] > timeout:
+            return None
+        return hist[i][1]
 
     def on_rental(self, msg: Any) -> None:
         if math.isfinite(msg.crew_mass_kg) and 0.0 <= msg.crew_mass_kg <= 1000.0:
@@ -99,30 +129,48 @@ class DynamicsNode(Node):
         speed = float(msg.vehicle_speed_mps)
         if not math.isfinite(speed):
             return
-        s = LiveSample(t=t, speed=max(speed, 0.0))
-        bat = self._fresh("battery", t, self.timeouts["battery"])
-        if bat is not None:
-            s.voltage, s.current = float(bat.voltage), -float(bat.current)  # ROS: negative = discharging
-            s.soc = float(bat.percentage) if 0.0 <= bat.percentage <= 1.0 else math.nan
-        el = self._fresh("elevation", t, self.timeouts["elevation"])
-        if el is not None and math.isfinite(el.slope):
-            s.slope, s.slope_std = float(el.slope), float(el.slope_std)
-        tmp = self._fresh("temperature", t, self.timeouts["ambient"])
-        if tmp is not None and math.isfinite(tmp.temperature):
-            s.ambient_temp_k = float(tmp.temperature) + 273.15
-        prs = self._fresh("pressure", t, self.timeouts["ambient"])
-        if prs is not None and math.isfinite(prs.fluid_pressure):
-            s.pressure_pa = float(prs.fluid_pressure)
-        gn = self._fresh("gnss", t, 3.0)
-        if gn is not None and math.isfinite(gn.course_rad):
-            s.heading = float(gn.course_rad)
-        if self.est.buf and t <= self.est.buf[-1].t:
+        if self.pending and t <= self.pending[-1][0] or not self.pending and self.est.buf and t <= self.est.buf[-1].t:
             self.rejected_stamps += 1  # a clock jump backwards or a repeated frame: reported, not used
-            if t < self.est.buf[-1].t - 5.0:  # a real jump: start a new integration window, keep the counters
+            newest = self.pending[-1][0] if self.pending else self.est.buf[-1].t
+            if t < newest - 5.0:  # a real jump: a new integration window, the counters are kept
                 counters = self.est.counters
                 self.est = LiveEstimator(self.model, crew_mass_kg=self.est.crew_mass_kg)
                 self.est.counters = counters
+                self.pending.clear()
+                self.history.clear()
             return
+        self.pending.append((t, max(speed, 0.0)))
+        self._drain()
+
+    def _drain(self) -> None:
+        """Estimate the waiting motor samples whose battery data is in (or waited for long enough)."""
+        bat_hist = self.history.get("battery")
+        newest_bat = bat_hist[-1][0] if bat_hist else -math.inf
+        while self.pending:
+            t, speed = self.pending[0]
+            if newest_bat < t - 1e-9 and self.pending[-1][0] - t < self.pairing_wait:
+                return
+            self.pending.popleft()
+            self._push(t, speed)
+
+    def _push(self, t: float, speed: float) -> None:
+        s = LiveSample(t=t, speed=speed)
+        bat = self._at("battery", t, self.timeouts["battery"])
+        if bat is not None:
+            s.voltage, s.current = float(bat.voltage), -float(bat.current)  # ROS: negative = discharging
+            s.soc = float(bat.percentage) if 0.0 <= bat.percentage <= 1.0 else math.nan
+        el = self._at("elevation", t, self.timeouts["elevation"])
+        if el is not None and math.isfinite(el.slope):
+            s.slope, s.slope_std = float(el.slope), float(el.slope_std)
+        tmp = self._at("temperature", t, self.timeouts["ambient"])
+        if tmp is not None and math.isfinite(tmp.temperature):
+            s.ambient_temp_k = float(tmp.temperature) + 273.15
+        prs = self._at("pressure", t, self.timeouts["ambient"])
+        if prs is not None and math.isfinite(prs.fluid_pressure):
+            s.pressure_pa = float(prs.fluid_pressure)
+        gn = self._at("gnss", t, 3.0)
+        if gn is not None and math.isfinite(gn.course_rad):
+            s.heading = float(gn.course_rad)
         if not self._restored:  # restore at the first sample: its bus time tells whether the state is ours
             self._restored = True
             self.restore_msg = self.est.restore(self.state_file, now_t=t)
@@ -130,6 +178,9 @@ class DynamicsNode(Node):
         self.samples += 1
         for e in self.est.push(s):
             self.latest = e
+            if e.t >= self._last_pub_t + 1.0 / self.rate - 1e-6:
+                self._last_pub_t = e.t
+                self.publish()
         if self.state_file and time.monotonic() - self._last_save >= self.save_period:
             self._last_save = time.monotonic()
             try:
@@ -191,6 +242,11 @@ class DynamicsNode(Node):
         self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), *statuses))
 
     def close(self) -> None:
+        while self.pending:  # what is still waiting for battery data is estimated without it
+            t, speed = self.pending.popleft()
+            self._push(t, speed)
+        if self.latest is not None:
+            self.publish()
         if self.state_file and self.est.counters.modeled_energy_j:
             try:
                 self.est.save(self.state_file)

@@ -11,3 +11,4 @@ dynamics:
     battery_timeout_s: 0.5        # BatteryState older than this (bus time): measured power unknown
     elevation_timeout_s: 2.0      # ElevationEstimate older than this: flat road assumed (WARN)
     ambient_timeout_s: 5.0        # temperature/pressure older than this: profile air density
+    pairing_wait_s: 1.0           # a motor sample waits this long (bus time) for its battery data

@@ -1,0 +1,152 @@
+"""The whole graph, each node its own process: simulate --can -> biro launch --replay --record ->
+bag -> biro export; the dynamics node's energies equal the offline evaluation of the same ride; a
+dynamics node killed with SIGKILL mid-replay is restarted and resumes its counters."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biro_core.diagnose import terminal_power
+from biro_core.model import Model
+from biro_core.ride import load_ride, prepare_ride
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def biro(*args, timeout=300, **kw):
+    return subprocess.run([sys.executable, "-m", "biro_core.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, **kw)
+
+
+def last_energy(bag: Path):
+    from rosbags.highlevel import AnyReader
+
+    last, n = None, 0
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/biro/energy"]
+        for conn, _t, raw in reader.messages(connections=conns):
+            last = reader.deserialize(raw, conn.msgtype)
+            n += 1
+    return last, n
+
+
+def offline(csv: Path):
+    tel = load_ride(csv)
+    model = Model()
+    ride = prepare_ride(tel, model.profile)
+    return float(np.sum(ride.weights * terminal_power(model, ride.inputs))), ride.measured_energy_j
+
+
+def params_with_state(tmp: Path) -> Path:
+    """A parameter file giving the dynamics node a state file of this test's own."""
+    p = tmp / "params.yaml"
+    p.write_text(f"dynamics:\n  ros__parameters:\n    state_file: {tmp / 'dyn_state.json'}\n"
+                 "    state_save_period_s: 0.2\n")
+    return p
+
+
+@pytest.fixture(scope="module")
+def ride_log(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("e2e")
+    res = biro("simulate", "--cycle", "ece15", "--seed", "3", "--csv", tmp / "ride.csv", "--can", tmp / "ride.log")
+    assert res.returncode == 0, res.stderr
+    return tmp / "ride.log"
+
+
+@pytest.mark.timeout(400)
+def test_replayed_graph_matches_offline_evaluation(ride_log, tmp_path):
+    res = biro("launch", "--replay", ride_log, "--rate", "10", "--record", tmp_path / "bags",
+               "--params", params_with_state(tmp_path), timeout=360)
+    assert res.returncode == 0, res.stderr[-2000:]
+    bags = sorted(p.parent for p in (tmp_path / "bags").glob("**/metadata.yaml"))
+    assert bags
+    out = tmp_path / "export.csv"
+    res = biro("export", bags[0], "--csv", out)
+    assert res.returncode == 0, res.stderr
+    e_model, e_meas = offline(out)
+    last, n = last_energy(bags[0])
+    assert n >= 5  # published on a wall-clock timer: how many depends on the machine, not on the ride
+    assert last.measured_energy_j == pytest.approx(e_meas, rel=0.005)
+    assert last.modeled_energy_j == pytest.approx(e_model, rel=0.005)
+
+
+def _children(pid: int) -> dict[int, str]:
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text().split()
+            if int(stat[3]) == pid:
+                out[int(d.name)] = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+@pytest.mark.timeout(400)
+def test_kill_9_of_dynamics_is_restarted_and_resumes(ride_log, tmp_path):
+    params = params_with_state(tmp_path)
+    proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(ride_log), "--rate",
+                             "4", "--record", str(tmp_path / "bags"), "--params", str(params)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    state = tmp_path / "dyn_state.json"
+    try:
+        deadline = time.monotonic() + 120
+        while not state.exists() and time.monotonic() < deadline:  # the node is estimating
+            time.sleep(0.5)
+        assert state.exists(), "the dynamics node never saved its state"
+        time.sleep(8)
+        dyn = [p for p, cmd in _children(proc.pid).items() if "biro_dynamics.node" in cmd]
+        assert dyn, _children(proc.pid)
+        os.kill(dyn[0], signal.SIGKILL)
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=30)
+    assert proc.returncode == 0, out[-3000:]
+    assert "restart" in out.lower() and "dynamics" in out
+    bags = sorted(p.parent for p in (tmp_path / "bags").glob("**/metadata.yaml"))
+    series = energy_series(bags[0])  # the bag is readable after the kill
+    stamps = np.array([t for t, _m, _e in series])
+    gap = int(np.argmax(np.diff(stamps)))  # the node was down between these two estimates
+    t_down, t_up = stamps[gap], stamps[gap + 1]
+    assert t_up - t_down > 1.0, "no gap in the estimates: the kill did not happen"
+    # the counters survived the kill: after the restart they continue from where they were ...
+    # (saved every 0.2 s: at most the last fraction of a second before the kill is lost, < 3 kJ at 4 kW)
+    assert series[gap][1] > 10_000.0
+    assert series[gap + 1][1] == pytest.approx(series[gap][1], abs=3_000.0)
+    # ... and the ride's total is the offline total less what was driven while the node was down
+    exported = tmp_path / "export.csv"
+    assert biro("export", bags[0], "--csv", exported).returncode == 0
+    tel = load_ride(exported)
+    model = Model()
+    ride = prepare_ride(tel, model.profile)
+    p_model = terminal_power(model, ride.inputs)
+    start = datetime.fromisoformat(tel.meta["start_utc"]).timestamp()  # bus time of the export's t_s = 0
+    t_bus = ride.inputs.t_s + start
+    up = (t_bus <= t_down) | (t_bus >= t_up)
+    expected = float(np.sum(ride.weights * p_model * up))
+    assert series[-1][1] == pytest.approx(expected, rel=0.03)
+
+
+def energy_series(bag: Path):
+    from rosbags.highlevel import AnyReader
+
+    out = []
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/biro/energy"]
+        for conn, _t, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            out.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.modeled_energy_j, m.measured_energy_j))
+    return out
