@@ -36,6 +36,8 @@ from biro_core.live import Estimate, LiveEstimator, LiveSample
 from biro_core.model import Model
 from biro_core.profile import load_profile
 
+PAIRING_TOLERANCE_S = 0.01  # half of the 20 ms CAN_Motor cycle
+
 
 def stamp_s(msg: Any) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -148,7 +150,9 @@ class DynamicsNode(Node):
         newest_bat = bat_hist[-1][0] if bat_hist else -math.inf
         while self.pending:
             t, speed = self.pending[0]
-            if newest_bat < t - 1e-9 and self.pending[-1][0] - t < self.pairing_wait:
+            # the battery frame of the same 20 ms cycle may be stamped a fraction of a millisecond
+            # before the motor frame: within half a cycle the latest one at or before t is already in
+            if newest_bat < t - PAIRING_TOLERANCE_S and self.pending[-1][0] - t < self.pairing_wait:
                 return
             self.pending.popleft()
             self._push(t, speed)
