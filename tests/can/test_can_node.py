@@ -201,4 +201,5 @@ def test_node_process_exits_0_at_end_of_log_and_2_on_bad_parameter(tmp_path: Pat
            "-p", f"log_path:={tmp_path / 'missing.log'}"]
     r = subprocess.run(bad, capture_output=True, text=True, timeout=60, env=env)
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert r.stderr.strip().splitlines()[-1].startswith("can_bridge: parameter 'log_path'")
+    last = r.stderr.strip().splitlines()[-1]  # one line from run_node: "<node>: bad configuration: ..."
+    assert "parameter 'log_path'" in last and "missing.log" in last
