@@ -17,7 +17,9 @@ ZERO_C_K = 273.15
 
 
 def air_density(pressure_pa: Any, temp_k: Any) -> Any:
-    """Dry-air density, kg/m³ (ideal gas)."""
+    """Dry-air density, kg/m³ (ideal gas); floats in, float out (the live node calls it 50 times a second)."""
+    if isinstance(pressure_pa, float) and isinstance(temp_k, float):
+        return pressure_pa / (R_DRY_AIR * temp_k)
     return np.asarray(pressure_pa) / (R_DRY_AIR * np.asarray(temp_k))
 
 

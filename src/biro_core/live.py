@@ -158,7 +158,7 @@ class LiveEstimator:
         return float(coef[0]), float(coef[1])
 
     def _coeffs(self, m: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        key = (m, round(dt, 9))
+        key = (m, round(dt, 6))  # µs: nanosecond jitter of the stamps must not defeat the cache
         if key not in self._coeff_cache:
             from scipy.signal import savgol_coeffs
 

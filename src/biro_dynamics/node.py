@@ -16,7 +16,6 @@ and restored at start when sane, so a restarted node resumes its SOC and energie
 
 from __future__ import annotations
 
-import bisect
 import math
 import sys
 import time
@@ -117,10 +116,10 @@ class DynamicsNode(Node):
         hist = self.history.get(key)
         if not hist:
             return None
-        i = bisect.bisect_right([h[0] for h in hist], t + 1e-9) - 1
-        if i < 0 or t - hist[i][0] > timeout:
-            return None
-        return hist[i][1]
+        for stamp, msg in reversed(hist):  # queries come in time order: the match is near the end
+            if stamp <= t + 1e-9:
+                return msg if t - stamp <= timeout else None
+        return None
 
     def on_rental(self, msg: Any) -> None:
         if math.isfinite(msg.crew_mass_kg) and 0.0 <= msg.crew_mass_kg <= 1000.0:
