@@ -43,23 +43,13 @@ from biro_core.model import Model  # noqa: E402
 from biro_core.profile import load_profile  # noqa: E402
 from biro_core.ride import load_ride, prepare_ride  # noqa: E402
 
-SUMMER = [f"TripA{i:02d}" for i in range(1, 17)]
-WINTER = [f"TripB{i:02d}" for i in (2, 3, 5, 6, 11, 13, 16, 17, 18, 19, 20)]
-# the start: Argonne coast-down (A, B, C) and guesses for what no datasheet gives
-START_EFFECTS = {
-    "inertia": {"rotating_mass_factor": 1.05},
-    "road_load": {"f0_n": 105.0, "f1_n_s_per_m": 6.6, "f2_n_s2_per_m2": 0.2604},
-    "drive_map": {"gear_ratio": 9.665, "c0_w": 0.0, "c1_w_s_per_rad": 0.0, "c2_w_per_nm2": 0.05, "k_power": 0.05,
-                  "idle_power_w": 300.0},
-    "battery_resistance": {"r_i_ohm": 0.1},
-    "regen": {"max_force_n": 3500.0, "soc_limit": 0.95},
-}
-START_MODEL = ["inertia", "road_load", "grade", "drive_map", "battery_resistance", "regen"]
+sys.path.insert(0, str(ROOT / "tests" / "realdata"))
+from i3_trips import FREE_SUMMER, START_EFFECTS, START_MODEL, SUMMER, WINTER  # noqa: E402  (one list, tests and study)
+
 # what the summer calibration may change: the aerodynamic term C of the real-world road load, the effective
 # inertia and the drive train's loss map. A and B stay Argonne's: on city trips f0·v and the loss map's
 # constant c0 cannot be told apart (a free f0 runs to 0 N while c0 takes its power), and the coast-down
-# measured them where nothing else could
-FREE_SUMMER = ["inertia.rotating_mass_factor", "road_load.f2_n_s2_per_m2", "drive_map"]
+# measured them where nothing else could (FREE_SUMMER in tests/realdata/i3_trips.py)
 FREE_FINAL = FREE_SUMMER + ["cold_road_load"]
 
 

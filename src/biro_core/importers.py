@@ -31,8 +31,7 @@ from biro_core.telemetry import (
     REQUIRED,
     RowIssue,
     Telemetry,
-    cut_partial_last_line,
-    gunzip_tolerant,
+    open_text,
     telemetry_from_columns,
 )
 
@@ -128,27 +127,7 @@ class RawTable:
 def read_table(path: str | Path, delimiter: str | None = None, encoding: str | None = None) -> RawTable:
     """Read a (maybe gzip) delimited file; rows with too few fields become issues."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise BiroInputError(f"file not found: {path}") from None
-    except OSError as exc:
-        raise BiroInputError(f"cannot read {path}: {exc.strerror or exc}") from None
-    truncated = False
-    if raw[:2] == b"\x1f\x8b":
-        raw, truncated = gunzip_tolerant(raw)  # a cut file keeps its complete rows
-        if not raw:
-            raise BiroInputError(f"{path}: damaged gzip data, nothing could be decompressed")
-    if encoding:
-        text = raw.decode(encoding, errors="replace")
-    else:
-        try:
-            text = raw.decode("utf-8-sig")
-        except UnicodeDecodeError:
-            text = raw.decode("latin-1")
-    fragment = ""
-    if truncated:
-        text, fragment = cut_partial_last_line(text)
+    text, fragment = open_text(path, "file", encoding)
     lines = text.splitlines()
     header_i = next((i for i, s in enumerate(lines) if s.strip() and not s.startswith("#")), None)
     if header_i is None:

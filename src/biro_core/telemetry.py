@@ -208,26 +208,30 @@ def cut_partial_last_line(text: str) -> tuple[str, str]:
     return text[: k + 1], text[k + 1 :]
 
 
-def _open_text(path: Path) -> tuple[str, str]:
+def open_text(path: Path, what: str = "telemetry file", encoding: str | None = None) -> tuple[str, str]:
     """The file as text and, for a truncated gzip file, the cut-off last line (else '').
 
-    gzip is found by its magic number; UTF-8 (BOM tolerated), else latin-1.
+    gzip is found by its magic number; `encoding`, else UTF-8 (BOM tolerated), else latin-1.
+    Shared by every reader of logged text (telemetry CSV, `biro import`).
     """
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise BiroInputError(f"telemetry file not found: {path}") from None
+        raise BiroInputError(f"{what} not found: {path}") from None
     except OSError as exc:
-        raise BiroInputError(f"cannot read telemetry file {path}: {exc.strerror or exc}") from None
+        raise BiroInputError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
     truncated = False
     if raw[:2] == b"\x1f\x8b":
-        raw, truncated = gunzip_tolerant(raw)
+        raw, truncated = gunzip_tolerant(raw)  # a cut file keeps its complete rows
         if not raw:
             raise BiroInputError(f"{path}: damaged gzip data, nothing could be decompressed")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
+    if encoding:
+        text = raw.decode(encoding, errors="replace")
+    else:
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError:
+            text = raw.decode("latin-1")
     fragment = ""
     if truncated:
         text, fragment = cut_partial_last_line(text)
@@ -237,7 +241,7 @@ def _open_text(path: Path) -> tuple[str, str]:
 def read_telemetry(path: str | Path) -> Telemetry:
     """Read a telemetry CSV (contract §1); refuse it when unusable, report and skip bad rows."""
     path = Path(path)
-    text, fragment = _open_text(path)
+    text, fragment = open_text(path)
     tel = parse_telemetry(text, source=str(path))
     if fragment:
         line = len(text.splitlines()) + 1
