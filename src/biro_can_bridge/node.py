@@ -83,6 +83,7 @@ class CanBridgeNode(Node):
         self.exit_code = 0
         self._end_at: float | None = None
         self._start_at = time.monotonic() + (p["start_delay_s"] if self.replay else 0.0)
+        self._gate_open, self._gate_count, self._gate_since = False, -1, 0.0
         self._last_clock = math.nan
         self.published: dict[str, int] = {}
 
@@ -161,8 +162,25 @@ class CanBridgeNode(Node):
         }
 
     # ---- timers ---------------------------------------------------------------------------------
+    def _replay_may_start(self) -> bool:
+        """Replaying: start once /biro/motor has subscribers and their count has held for 1 s (every
+        consumer matched: a frame published before its subscriber matches is lost), at most 30 s."""
+        if self._gate_open:
+            return True
+        now = time.monotonic()
+        count = self.pub["motor"].get_subscription_count()
+        if count != self._gate_count:
+            self._gate_count, self._gate_since = count, now
+        if (count > 0 and now - self._gate_since >= 1.0) or now - self._start_at > 30.0:
+            if count == 0:
+                self.get_logger().warning("replay: no subscriber to /biro/motor after 30 s; starting anyway")
+            self._gate_open = True
+        return self._gate_open
+
     def _poll(self) -> None:
         if self.finished or time.monotonic() < self._start_at:
+            return
+        if self.replay and not self._replay_may_start():
             return
         if self._end_at is not None:
             if time.monotonic() >= self._end_at:
