@@ -1,7 +1,7 @@
 """Air: density from pressure and temperature, and the barometric relation of pressure and altitude.
 
 Written once here; the model (aero density), the simulator (barometer signal) and the elevation
-fusion (barometric altitude) all use it.
+fusion (barometric altitude, biro_elevation.sources) all use its constants.
 """
 
 from __future__ import annotations
@@ -26,10 +26,3 @@ def air_density(pressure_pa: Any, temp_k: Any) -> Any:
 def pressure_at_altitude(altitude_m: Any, temp_k: Any, p_ref_pa: float = P0_SEA_LEVEL, alt_ref_m: float = 0.0) -> Any:
     """Pressure at `altitude_m` in an isothermal layer at `temp_k` (hypsometric equation)."""
     return p_ref_pa * np.exp(-G0 * (np.asarray(altitude_m) - alt_ref_m) / (R_DRY_AIR * np.asarray(temp_k)))
-
-
-def altitude_from_pressure(
-    pressure_pa: Any, temp_k: Any, p_ref_pa: float = P0_SEA_LEVEL, alt_ref_m: float = 0.0
-) -> Any:
-    """Inverse of `pressure_at_altitude`: altitude in m from pressure, temperature-compensated."""
-    return alt_ref_m - R_DRY_AIR * np.asarray(temp_k) / G0 * np.log(np.asarray(pressure_pa) / p_ref_pa)

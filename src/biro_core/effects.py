@@ -239,7 +239,15 @@ class MotorLosses(Effect):
     has_drive_loss = True
 
     def drive_loss_w(self, p, omega, torque, p_mech, ops):
-        return p["c1_w_s_per_rad"] * omega + p["c2_w_per_nm2"] * torque * torque
+        return loss_map(0.0, p["c1_w_s_per_rad"], p["c2_w_per_nm2"], 0.0, 1.0, omega, torque, p_mech, ops)
+
+
+def loss_map(c0: Any, c1: Any, c2: Any, k: Any, gear: Any, omega: Any, torque: Any, p_mech: Any, ops: Any) -> Any:
+    """Motor + inverter (+ gear) loss: c0 + c1·ω_m + c2·T_m² + k·|P_mech|, ω_m = i·ω, T_m = T/i.
+
+    Written once: `motor_losses` (paper Table 2: i = 1, c0 = k = 0) and `drive_map` are this map."""
+    t_m = torque / gear
+    return c0 + c1 * omega * gear + c2 * t_m * t_m + k * ops.abs(p_mech)
 
 
 class DriveEfficiency(Effect):
@@ -327,11 +335,8 @@ class DriveMap(Effect):
         return p["idle_power_w"]
 
     def drive_loss_w(self, p, omega, torque, p_mech, ops):
-        i = p["gear_ratio"]
-        t_m = torque / i
-        return p["c0_w"] + p["c1_w_s_per_rad"] * omega * i + p["c2_w_per_nm2"] * t_m * t_m + p["k_power"] * ops.abs(
-            p_mech
-        )
+        return loss_map(p["c0_w"], p["c1_w_s_per_rad"], p["c2_w_per_nm2"], p["k_power"], p["gear_ratio"], omega,
+                        torque, p_mech, ops)
 
 
 CATALOG["drive_map"] = DriveMap

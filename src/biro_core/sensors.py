@@ -222,9 +222,4 @@ def _gnss(
         fill("heading_deg", course)
 
 
-def pressure_altitude_m(pressure_pa: np.ndarray, p0_pa: float = 101_325.0) -> np.ndarray:
-    """ISA pressure altitude (m) — used by tests to express barometer errors in metres."""
-    return 44_330.0 * (1.0 - np.power(np.asarray(pressure_pa) / p0_pa, 1.0 / 5.255))
-
-
 __all__ = ["DEFAULT_NOISE", "SensorNoise", "apply_sensor_noise", "gauss_markov", "gnss_fix_mask", "quantize"]

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from biro_core.atmosphere import G0  # m/s², standard gravity (the one barometric altimetry is defined with)
+from biro_core.atmosphere import R_DRY_AIR as R_DRY  # J/(kg·K), dry air: one constant for model and altimetry
 from biro_core.errors import BiroInputError
 
-R_DRY = 287.05  # J/(kg·K), specific gas constant of dry air
-G0 = 9.80665  # m/s², standard gravity (the one barometric altimetry is defined with)
 EARTH_R = 6_371_000.0  # m, mean Earth radius for local distances
 PRESSURE_RANGE_PA = (30_000.0, 110_000.0)  # BME280 operating range is 300..1100 hPa
 TEMP_RANGE_C = (-40.0, 85.0)  # BME280 operating range
