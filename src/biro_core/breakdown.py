@@ -49,19 +49,8 @@ def _inputs_of(sim_or_inputs: Any) -> RideInputs:
 
 
 def parts_of(ev: Evaluation) -> dict[str, float]:
-    """The summands of the identity above for one evaluation (J): forces, then friction brake, drive
-    loss, aux, battery loss."""
-    t, v, p = ev.t_s, ev.speed, ev.point
-    n = v.size
-    out = {name: integrate(np.broadcast_to(f, (n,)) * v, t) for name, f in p.forces.items()}
-    motor = np.broadcast_to(np.asarray(p.motor_force, dtype=float), (n,))
-    drive = np.broadcast_to(np.asarray(p.drive_power, dtype=float), (n,))
-    friction = np.broadcast_to(np.asarray(p.friction_force, dtype=float), (n,))
-    out["friction_brake"] = -integrate(friction * v, t)
-    out["drive_loss"] = integrate(drive - motor * v, t)
-    out["aux"] = integrate(np.broadcast_to(np.asarray(p.aux_power, dtype=float), (n,)), t)
-    out["battery_loss"] = integrate(ev.battery_loss, t)
-    return out
+    """The summands of the identity above for one evaluation (J): `Evaluation.energy_by_effect`."""
+    return ev.energy_by_effect()
 
 
 def energy_breakdown(model: Model, sim_or_inputs: Any) -> dict[str, Any]:
@@ -81,7 +70,7 @@ def energy_breakdown(model: Model, sim_or_inputs: Any) -> dict[str, Any]:
         if model.has(name):
             modifiers[name] = terminal - model.without(name).evaluate(inputs).battery_energy_j
     t = inputs.t_s
-    recuperated = integrate(np.minimum(np.asarray(ev.point.drive_power, dtype=float), 0.0), t)
+    recuperated = ev.recuperated_j
     return {
         "parts": parts,
         # every figure by name, for display (not a sum: recuperation is inside the forces already)

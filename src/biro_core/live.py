@@ -195,11 +195,7 @@ class LiveEstimator:
         modeled = float(pt.terminal_power)
         measured = s.voltage * s.current if math.isfinite(s.voltage) and math.isfinite(s.current) else math.nan
         bat = self.battery.solve_one(modeled, c.modeled_soc)
-        effect_power = {n: float(f) * speed for n, f in pt.forces.items()}
-        effect_power["drive_loss"] = float(pt.drive_loss) if pt.motor_force != 0 else 0.0
-        effect_power["friction_brake"] = float(pt.friction_force) * speed
-        effect_power["aux"] = float(pt.aux_power)
-        effect_power["battery_loss"] = float(bat.loss_w)
+        effect_power = {n: float(p) for n, p in pt.power_by_effect(speed, bat.loss_w).items()}
         p_ideal = float(bat.ideal_power_w)
         grade_std = 0.0
         if "grade" in pt.forces and math.isfinite(s.slope_std):

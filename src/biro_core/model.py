@@ -43,6 +43,19 @@ class PointResult:
     mass_kg: Any
     air_speed: Any
 
+    def power_by_effect(self, speed: Any, battery_loss: Any = 0.0) -> dict[str, Any]:
+        """Power of each part of the chain (W), one accounting for the offline breakdown and the live node.
+
+        Each force effect: F·v (signed: a descent or a slow-down returns power); friction_brake: −F_fr·v
+        (≥ 0, dissipated); drive_loss: electrical drive power − motor force·v (≥ 0 driving, and what
+        recuperation loses); aux; battery_loss: I²R. They sum to the ideal (cell) power V_oc·I."""
+        out = {name: f * speed for name, f in self.forces.items()}
+        out["friction_brake"] = -self.friction_force * speed
+        out["drive_loss"] = self.drive_power - self.motor_force * speed
+        out["aux"] = self.aux_power
+        out["battery_loss"] = battery_loss
+        return out
+
 
 @dataclass
 class RideInputs:
@@ -96,17 +109,16 @@ class Evaluation:
         return integrate(self.battery_power, self.t_s)
 
     def energy_by_effect(self) -> dict[str, float]:
-        """Energy of each part of the chain over the ride (J): forces as ∫F·v dt (signed), drive loss,
-        friction brake (dissipated, ≤ 0), recuperated (≤ 0), auxiliaries, battery I²R."""
-        v = self.speed
-        out = {name: integrate(np.broadcast_to(f, v.shape) * v, self.t_s) for name, f in self.point.forces.items()}
-        p = self.point
-        out["drive_loss"] = integrate(np.broadcast_to(p.drive_loss, v.shape) * (p.motor_force != 0), self.t_s)
-        out["friction_brake"] = integrate(p.friction_force * v, self.t_s)
-        out["recuperated"] = integrate(np.minimum(p.drive_power, 0.0), self.t_s)
-        out["aux"] = integrate(np.broadcast_to(p.aux_power, v.shape), self.t_s)
-        out["battery_loss"] = integrate(self.battery_loss, self.t_s)
-        return out
+        """Energy of each part of the chain over the ride (J), a closed sum: the parts add up to the
+        energy drawn from the cells, ∫V_oc·I dt (see `PointResult.power_by_effect`)."""
+        n = self.speed.size
+        parts = self.point.power_by_effect(self.speed, self.battery_loss)
+        return {k: integrate(np.broadcast_to(np.asarray(v, dtype=float), (n,)), self.t_s) for k, v in parts.items()}
+
+    @property
+    def recuperated_j(self) -> float:
+        """Electrical energy the motors returned to the battery (≤ 0); inside the forces' parts already."""
+        return integrate(np.minimum(np.asarray(self.point.drive_power, dtype=float), 0.0), self.t_s)
 
 
 class Model:

@@ -171,8 +171,9 @@ def _energy_by_effect(d: Any) -> list[str]:
     return [
         "<h2 id='energy-by-effect'>Energy by effect</h2>",
         "<p>The model's own accounting on this ride's inputs (<code>Model.evaluate(...).energy_by_effect()"
-        "</code>): each force as ∫F·v dt (a descent or a slow-down returns energy), the drive loss while the "
-        f"motors work, friction braking and recuperation (≤ 0), auxiliaries and the battery's I²R. Battery "
+        "</code>): each force as ∫F·v dt (a descent or a slow-down returns energy), the drive loss, friction "
+        f"braking (dissipated), auxiliaries and the battery's I²R; they add up to the energy drawn from the "
+        f"cells. Battery "
         f"energy at the terminals by this evaluation: {ev.battery_energy_j / 3600:.1f} Wh.</p>",
         _img(plots.png_bytes(fig), "energy by effect"),
         f"<table id='energy-table'><tr><th>part</th><th>energy</th></tr>{rows}</table>",

@@ -71,7 +71,9 @@ def test_lossless_model_conserves_energy():
     dissipated = e["rolling"] + e["aero"]
     assert net_wheel_work == pytest.approx(d_kinetic + d_potential + dissipated, rel=1e-6)
     # and with no recuperation the braking part is dissipated by the friction brakes
-    assert e["friction_brake"] < 0
+    assert e["friction_brake"] > 0
+    # the parts close on the energy drawn from the cells
+    assert sum(e.values()) == pytest.approx(integrate(ev.ideal_power, t), rel=1e-9)
     assert integrate(ev.battery_power, t) == pytest.approx(integrate(np.maximum(ev.point.wheel_force, 0) * v, t))
 
 
