@@ -270,13 +270,7 @@ class ElevationNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rclpy.exceptions import ParameterException
-
-    try:
-        return run_node(ElevationNode, argv)
-    except (ValueError, ParameterException) as exc:  # a bad parameter: one line, exit 2
-        print(f"elevation: {exc}", file=sys.stderr)
-        return 2
+    return run_node(ElevationNode, argv)  # a bad parameter: run_node prints one line and exits 2
 
 
 if __name__ == "__main__":
