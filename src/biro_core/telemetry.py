@@ -41,6 +41,7 @@ OPTIONAL: tuple[str, ...] = (
     "accel_pedal",
     "brake_pedal",
     "aux_power_w",
+    "accel_long_mps2",
 )
 KNOWN: tuple[str, ...] = REQUIRED + OPTIONAL
 
@@ -66,6 +67,7 @@ LIMITS: dict[str, tuple[float, float]] = {
     "accel_pedal": (0.0, 1.0),
     "brake_pedal": (0.0, 1.0),
     "aux_power_w": (-1000.0, 200_000.0),
+    "accel_long_mps2": (-50.0, 50.0),
 }
 LIMIT_OPEN_LOW: frozenset[str] = frozenset({"battery_voltage_v"})  # voltage must be > 0
 
@@ -87,6 +89,7 @@ FLOAT_FORMAT: dict[str, str] = {
     "accel_pedal": "%.3f",
     "brake_pedal": "%.3f",
     "aux_power_w": "%.1f",
+    "accel_long_mps2": "%.3f",
 }
 EXTRA_FORMAT = "%.10g"
 MAX_REPORTED_VALUE = 60  # characters of a bad cell kept in a RowIssue
