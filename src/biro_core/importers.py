@@ -5,7 +5,8 @@ the source uses (`speed_kmh`, `current_a_neg`, `temp_f`, ...), so conversion nev
 Conversions to the contract's SI units and signs:
 
 - TUM: `Battery Current [A]` is negative when discharging -> flipped (contract: positive =
-  discharge); km/h -> m/s; `Elevation [m]` -> elevation_m; heating + A/C -> aux_power_w [W].
+  discharge); km/h -> m/s; `Elevation [m]` -> elevation_m; `Longitudinal Acceleration [m/s^2]` ->
+  accel_long_mps2; heating + A/C -> aux_power_w [W].
 - LeafSpy: mph, ft, °F, SOC in 1e-4 %, lat/lon as "deg decimal-minutes"; `Pack Amps` is
   already positive when discharging.
 
@@ -359,14 +360,18 @@ TUM_MAP: tuple[tuple[str, str], ...] = (
     ("Ambient Temperature [°C]", "temp_c"),
     ("Elevation [m]", "elevation_m"),
     ("Throttle [%]", "accel_pedal_pct"),
+    ("Longitudinal Acceleration [m/s^2]", "accel_long_mps2"),  # positive forward (follows dv/dt)
 )
 TUM_HEAT_LIN = "Heating Power LIN [W]"
 TUM_HEAT_CAN = "Heating Power CAN [kW]"
 TUM_AIRCON = "AirCon Power [kW]"
 PARKED_MPS = 0.1
-CAN_PLAUSIBLE_MARGIN_W = 300.0  # heating + A/C may not exceed battery power by more than this
-CAN_IMPLAUSIBLE_FRACTION = 0.5  # ... in more than this share of the parked time
 MIN_PARKED_S = 10.0
+# Parked, battery power - heating - A/C is the car's own standby draw (drive electronics, 12 V
+# DC/DC): 470-590 W wherever the heating log is verified (LIN heating, B trips) or there is no
+# heating (A01, A11, A12: 510-560 W). Below about half of that, the CAN heating reads more than
+# the heater drew (summer caveat), so it is left out.
+MIN_STANDBY_W = 300.0
 
 
 def import_tum(
@@ -376,9 +381,9 @@ def import_tum(
     extra_map: Sequence[tuple[str, str]] = (),
     overview: str | Path | None = None,
 ) -> ImportResult:
-    """One TUM trip (gzip, ';', latin-1). Heating: LIN where the file has it, else CAN if it is
-    plausible against the battery power while parked (README caveat: summer CAN heating reads
-    kilowatts with the heater off), else left out; `aux_source` in the metadata says which."""
+    """One TUM trip (gzip, ';', latin-1). Heating: LIN where the file has it, else CAN if it leaves
+    a plausible standby draw while parked (README caveat: summer CAN heating reads kilowatts with
+    the heater off), else left out; `aux_source` in the metadata says which."""
     path = Path(path)
     table = read_table(path, delimiter=";", encoding="latin-1")
     notes: list[str] = []
@@ -425,23 +430,27 @@ def import_tum(
 
 
 def _can_heating_check(tel: Telemetry) -> str:
-    """'' when CAN heating + A/C fits under the battery power while parked; else the reason."""
+    """'' when the standby draw left under CAN heating + A/C while parked is plausible, else the reason.
+
+    Summer CAN heating reads kilowatts with the heater off; the car's own standby draw (battery
+    power minus heating and A/C) then comes out negative or near zero, which no car does."""
     v = tel.column("speed_mps")
     p_bat = tel.column("battery_voltage_v") * tel.column("battery_current_a")
     aux = tel.columns["aux_power_w"]
     t = tel.column("t_s")
-    parked = v < PARKED_MPS
     dt = np.diff(t, append=t[-1])
+    parked = (v < PARKED_MPS) & np.isfinite(p_bat) & np.isfinite(aux)
     parked_s = float(np.sum(dt[parked]))
     if parked_s < MIN_PARKED_S:
         return ""
-    over = parked & (aux > p_bat + CAN_PLAUSIBLE_MARGIN_W)
-    frac = float(np.sum(dt[over])) / parked_s
-    if frac <= CAN_IMPLAUSIBLE_FRACTION:
+    bat_w = float(np.sum(dt[parked] * p_bat[parked]) / parked_s)  # time-weighted means
+    aux_w = float(np.sum(dt[parked] * aux[parked]) / parked_s)
+    standby_w = bat_w - aux_w
+    if standby_w >= MIN_STANDBY_W:
         return ""
     return (
-        f"heating + A/C exceed the battery power while parked in {100 * frac:.0f} % of "
-        f"{parked_s:.0f} s parked (mean {np.mean(aux[parked]):.0f} W against {np.mean(p_bat[parked]):.0f} W)"
+        f"parked {parked_s:.0f} s: battery {bat_w:.0f} W, logged heating + A/C {aux_w:.0f} W, "
+        f"standby draw {standby_w:.0f} W < {MIN_STANDBY_W:.0f} W"
     )
 
 

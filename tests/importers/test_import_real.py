@@ -86,20 +86,53 @@ def test_trip_a01_energy_signs_and_aux_source(tmp_path: Path) -> None:
     assert tel.meta["start_utc"] == "2019-06-25T11:21:14+00:00"  # 13:21:14 CEST in the overview
 
 
+def _parked_means(tel) -> tuple[float, float, float]:
+    """Parked seconds and time-weighted parked means of battery power and aux_power_w (W)."""
+    t = tel.column("t_s")
+    dt = np.diff(t, append=t[-1])
+    p_bat = tel.column("battery_voltage_v") * tel.column("battery_current_a")
+    aux = tel.column("aux_power_w") if tel.has("aux_power_w") else np.zeros_like(t)
+    parked = (tel.column("speed_mps") < 0.1) & np.isfinite(aux)
+    s = float(np.sum(dt[parked]))
+    if s == 0.0:  # A02 never stops
+        return 0.0, float("nan"), float("nan")
+    return s, float(np.sum(dt[parked] * p_bat[parked]) / s), float(np.sum(dt[parked] * aux[parked]) / s)
+
+
 @pytest.mark.realdata
 def test_summer_can_heating_left_out_where_implausible() -> None:
+    """CAN heating is dropped where it leaves the car's standby draw (battery − heating − A/C while
+    parked) below 300 W; everywhere else that standby draw stays ≥ 300 W."""
     base = _data()
-    for trip in ("TripA03", "TripA05", "TripA06", "TripA13"):
+    dropped = {"TripA03", "TripA05", "TripA06", "TripA07", "TripA08", "TripA09", "TripA13", "TripA14", "TripA16"}
+    kept = {"TripA04", "TripA10", "TripA11", "TripA12", "TripA15"}
+    for trip in TUM_TRIPS:
         tel = import_ride(base / "bmw_i3_tum" / f"{trip}.csv.gz", "tum-bmw-i3").telemetry
-        assert tel.meta["aux_source"].startswith("AirCon Power [kW] only"), trip
-        # what is left is below the battery power while parked
-        parked = tel.column("speed_mps") < 0.1
-        p_bat = tel.column("battery_voltage_v") * tel.column("battery_current_a")
-        assert np.mean(tel.column("aux_power_w")[parked]) < np.mean(p_bat[parked]), trip
-    tel = import_ride(base / "bmw_i3_tum" / "TripA11.csv.gz", "tum-bmw-i3").telemetry
-    assert tel.meta["aux_source"] == "Heating Power CAN [kW] + AirCon Power [kW]"
+        src = tel.meta["aux_source"]
+        if trip in dropped:
+            assert src.startswith("AirCon Power [kW] only; Heating Power CAN [kW] left out: parked "), (trip, src)
+            assert "standby draw" in src and "< 300 W" in src, (trip, src)
+        elif trip in kept:
+            assert src == "Heating Power CAN [kW] + AirCon Power [kW]", (trip, src)
+        else:  # A01, A02 and all B trips log LIN heating, preferred unchanged
+            assert src.startswith("Heating Power LIN [W]"), (trip, src)
+        parked_s, bat_w, aux_w = _parked_means(tel)
+        if tel.has("aux_power_w") and parked_s >= 10.0 and trip not in dropped:
+            assert bat_w - aux_w >= 300.0, (trip, bat_w, aux_w)
     tel = import_ride(base / "bmw_i3_tum" / "TripB05.csv.gz", "tum-bmw-i3", aux=False).telemetry
     assert not tel.has("aux_power_w") and "--no-aux" in tel.meta["aux_source"]
+
+
+@pytest.mark.realdata
+def test_tum_longitudinal_acceleration_is_mapped_positive_forward() -> None:
+    """`Longitudinal Acceleration [m/s^2]` -> accel_long_mps2, following dv/dt while driving."""
+    base = _data()
+    tel = import_ride(base / "bmw_i3_tum" / "TripA01.csv.gz", "tum-bmw-i3").telemetry
+    a = tel.column("accel_long_mps2")
+    assert np.isfinite(a).all()
+    t, v = tel.column("t_s"), tel.column("speed_mps")
+    moving = v > 3.0
+    assert np.corrcoef(a[moving], np.gradient(v, t)[moving])[0, 1] > 0.9  # measured 0.97
 
 
 @pytest.mark.realdata
@@ -226,3 +259,26 @@ def test_truncated_tum_gzip_and_import_counts_in_metadata(tmp_path: Path) -> Non
     np.testing.assert_allclose(tel.column("ambient_temp_c"), 21.5)  # no half-written last cell
     assert [i.reason for i in tel.issues] in ([], ["incomplete last line of a truncated gzip file"])
     assert tel.meta["import_dropped_rows"] == str(len(tel.issues)) and tel.meta["import_emptied_cells"] == "0"
+
+
+def test_tum_can_heating_standby_rule_and_acceleration(tmp_path: Path) -> None:
+    """Parked 20 s at 390 V × 3 A = 1170 W: CAN 1.0 kW + A/C 0.1 kW leaves 70 W standby (dropped),
+    CAN 0.4 kW leaves 670 W (kept); the accelerometer is mapped as logged (m/s², forward)."""
+    head = (
+        "Time [s];Velocity [km/h];Longitudinal Acceleration [m/s^2];Battery Voltage [V];Battery Current [A];"
+        "Heating Power CAN [kW];AirCon Power [kW]"
+    )
+    for can_kw, dropped in ((1.0, True), (0.4, False)):
+        rows = [f"{k / 10:.1f};0;0.25;390;-3;{can_kw};0.1" for k in range(201)]
+        p = tmp_path / f"TripZ{int(10 * can_kw):02d}.csv.gz"
+        p.write_bytes(gzip.compress((head + "\n" + "\n".join(rows) + "\n").encode("latin-1")))
+        tel = import_ride(p, "tum-bmw-i3").telemetry
+        np.testing.assert_allclose(tel.column("accel_long_mps2"), 0.25)
+        if dropped:
+            np.testing.assert_allclose(tel.column("aux_power_w"), 100.0)
+            src = tel.meta["aux_source"]
+            assert src.startswith("AirCon Power [kW] only; Heating Power CAN [kW] left out: parked 20 s"), src
+            assert "battery 1170 W, logged heating + A/C 1100 W, standby draw 70 W < 300 W" in src, src
+        else:
+            np.testing.assert_allclose(tel.column("aux_power_w"), 500.0)
+            assert tel.meta["aux_source"] == "Heating Power CAN [kW] + AirCon Power [kW]"
