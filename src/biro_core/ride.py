@@ -7,10 +7,12 @@ Derived signals, and why:
 - acceleration: local 4th-order fit of the speed over ±1 s (`numerics.smooth_derivative`); a
   plain difference of quantized CAN speed would turn 0.01 km/h steps into spikes.
 - slope (rise/run, positive uphill): a fused `slope` column (`biro elevation`, the elevation node)
-  as given; else from `elevation_m` (an outside profile, e.g. the simulator's
-  road or a DEM) as the least-squares gradient over a 20 m window along travelled distance; else from
-  the elevation fusion of the barometer and GNSS altitude (biro_elevation.fusion.fuse_ride,
-  smoothed); else 0 and grade cannot be judged.
+  as given; else, when the ride logs a longitudinal accelerometer (`accel_long_mps2`), from the
+  elevation fusion of it with every other source (biro_elevation.fusion.fuse_ride, smoothed;
+  `elevation_m` enters as an outside profile): the accelerometer sees the short hills a coarse
+  profile misses; else from `elevation_m` (an outside profile, e.g. the simulator's road or a DEM)
+  as the least-squares gradient over a 20 m window along travelled distance; else from the fusion
+  of the barometer and GNSS altitude; else 0 and grade cannot be judged.
 - heading (0 = north, clockwise): `heading_deg`, else the GNSS track's bearing; else unknown.
 - air density: from pressure and temperature when both are logged.
 """
@@ -144,14 +146,16 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
     elevation = col("elevation_m")
     fused = col("slope")  # `biro elevation` / the elevation node: the fused slope, used as given
     span = float(distance[-1] - distance[0])
+    sensors = [c for c in ("pressure_pa", "gnss_alt_m", "accel_long_mps2") if col(c) is not None]
     if span > 5.0 and fused is not None:
         slope = np.clip(fused, -0.4, 0.4)
         slope_source = "slope"
-    elif span > 5.0 and elevation is not None:
+    elif span > 5.0 and elevation is not None and "accel_long_mps2" not in sensors:
         slope = _slope_along(distance, elevation, SLOPE_WINDOW_M)
         slope_source = "elevation_m"
-    elif span > 5.0 and (pressure is not None or col("gnss_alt_m") is not None):
-        # the elevation fusion (barometer, GNSS altitude gated by pDOP; biro_elevation, pure) smoothed
+    elif span > 5.0 and sensors:
+        # the elevation fusion (barometer, GNSS altitude gated by pDOP, the accelerometer's slope,
+        # elevation_m as an outside profile; biro_elevation, pure), smoothed
         from biro_elevation.fusion import fuse_ride
 
         fused_ride = fuse_ride({k: np.asarray(v) for k, v in cols.items()}, dem=None, smooth=True)

@@ -8,8 +8,11 @@ Transition over one sample (ds m, dt s): h += σ·ds; σ random walk in distance
 up and down over tens of metres); b random walk in *time* (weather does not care whether we
 move). At standstill ds = 0, so h and σ stand still and every barometer wiggle goes to b: the
 slope cannot blow up. Measurements: barometer h + b; DEM, GNSS altitude and the outside profile
-h, each with its own noise, all innovation-gated. Offline the Rauch-Tung-Striebel smoother
-(filterpy) runs the filter backwards too; online the node uses `ElevationFilter` step by step.
+h, each with its own noise, all innovation-gated; a longitudinal accelerometer (`accel_long_mps2`,
+which reads dv/dt + g·sin α) measures σ = (a − dv/dt)/g directly while the car moves: it sees the
+short hills a coarse profile misses, and the absolute sources hold its mounting bias at bay.
+Offline the Rauch-Tung-Striebel smoother (filterpy) runs the filter backwards too; online the node
+uses `ElevationFilter` step by step.
 Reported `slope` is rise over run, tan α = σ/√(1−σ²), positive uphill along travel.
 """
 
@@ -21,16 +24,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from scipy.ndimage import uniform_filter1d
 
 from biro_elevation import sources as S
 
 if TYPE_CHECKING:
     from biro_elevation.dem import DemSource
 
-SRC_BARO, SRC_DEM, SRC_GNSS, SRC_PROFILE = 1, 2, 4, 8
-SOURCE_NAMES = {SRC_BARO: "barometer", SRC_DEM: "dem", SRC_GNSS: "gnss", SRC_PROFILE: "profile"}
+SRC_BARO, SRC_DEM, SRC_GNSS, SRC_PROFILE, SRC_ACCEL = 1, 2, 4, 8, 16
+SOURCE_NAMES = {
+    SRC_BARO: "barometer", SRC_DEM: "dem", SRC_GNSS: "gnss", SRC_PROFILE: "profile", SRC_ACCEL: "accelerometer"
+}
 _H_BARO = np.array([[1.0, 0.0, 1.0]])
 _H_ABS = np.array([[1.0, 0.0, 0.0]])
+_H_SLOPE = np.array([[0.0, 1.0, 0.0]])
+GRAVITY = 9.80665
 
 
 def _inv(m: np.ndarray) -> np.ndarray:
@@ -52,6 +60,10 @@ class FusionConfig:
     gnss_base_m: float = 2.5  # GNSS altitude 1σ per unit pDOP
     gnss_max_pdop: float = 7.0  # above: GNSS altitude rejected (paper §3.1.2: > 7 poor)
     sigma_profile_m: float = 1.5  # outside (route planner) profile error
+    profile_every_m: float = 10.0  # an unchanged profile value is fused again after this distance
+    sigma_accel_slope: float = 0.03  # 1σ of one accelerometer slope sample (10 Hz; vibration, pitch)
+    accel_window_s: float = 1.0  # accelerometer and wheel-speed derivative averaged alike over this
+    accel_min_speed_mps: float = 1.0  # below: pitch on braking and creeping swamps the slope
     gate_sigma: float = 4.0  # innovation gate, in standard deviations of the innovation
     baro_gate_floor_m: float = 2.0  # baro refused only beyond this too (spikes are caught earlier)
     gnss_reanchor_after_s: float = 60.0  # GNSS may re-anchor only this long after the last DEM/profile
@@ -155,16 +167,18 @@ class ElevationFilter:
         if not (math.isfinite(z) and math.isfinite(sigma) and sigma > 0):
             return False
         kf = self.kf
-        H = _H_BARO if src == SRC_BARO else _H_ABS
+        H = _H_BARO if src == SRC_BARO else _H_SLOPE if src == SRC_ACCEL else _H_ABS
         if not self.initialized:
-            # start at the first measurement so the numbers stay well conditioned
-            kf.x[0, 0] = z
+            # start at the first measurement so the numbers stay well conditioned (a slope
+            # measurement starts the altitude at 0: relative until an absolute source speaks)
+            kf.x[0, 0] = 0.0 if src == SRC_ACCEL else z
+            kf.x[1, 0] = z if src == SRC_ACCEL else kf.x[1, 0]
             kf.x[2, 0] = 0.0
             self.initialized = True
         R = np.array([[sigma * sigma]])
         y = z - float((H @ kf.x)[0, 0])
         s = float((H @ kf.P @ H.T)[0, 0]) + sigma * sigma
-        first_abs = src != SRC_BARO and not self.absolute_seen
+        first_abs = src not in (SRC_BARO, SRC_ACCEL) and not self.absolute_seen
         if first_abs:
             self.absolute_seen = True
             if y * y > s:  # widen h (and b) so the first absolute reading sets the level
@@ -189,6 +203,8 @@ class ElevationFilter:
             )
             if src == SRC_BARO:
                 kf.P[2, 2] += y * y
+            elif src == SRC_ACCEL:
+                kf.P[1, 1] += y * y
             else:
                 kf.P[0, 0] += y * y
                 if self.absolute:
@@ -277,6 +293,34 @@ def _gnss_distance(t_s, lat, lon, ok) -> np.ndarray:
     return np.interp(np.arange(n), idx, cum)
 
 
+def accel_slope(t_s: np.ndarray, speed: np.ndarray | None, accel: np.ndarray, cfg: FusionConfig) -> np.ndarray:
+    """sin α = (a_long − dv/dt)/g per row while moving, NaN elsewhere.
+
+    A forward accelerometer reads dv/dt + g·sin α (positive uphill along travel). Both signals are
+    averaged over the same `accel_window_s` so their lags match: a mismatch would turn every
+    acceleration into a false slope."""
+    n = len(t_s)
+    out = np.full(n, np.nan)
+    if speed is None or n < 3:
+        return out
+    i = np.arange(n)
+    v_ok, a_ok = np.isfinite(speed), np.isfinite(accel)
+    if v_ok.sum() < 3 or a_ok.sum() < 3:
+        return out
+    v = np.interp(i, i[v_ok], speed[v_ok])
+    a = np.interp(i, i[a_ok], accel[a_ok])
+    dt = np.diff(t_s)
+    step = float(np.median(dt[dt > 0])) if (dt > 0).any() else 0.1
+    w = max(1, int(round(cfg.accel_window_s / step)))
+    v_s = uniform_filter1d(v, w, mode="nearest")
+    a_s = uniform_filter1d(a, w, mode="nearest")
+    t_u = t_s + 1e-9 * i  # strictly increasing for the derivative (repeated stamps)
+    dvdt = np.gradient(v_s, t_u)
+    moving = a_ok & v_ok & (v_s > cfg.accel_min_speed_mps)
+    out[moving] = (a_s[moving] - dvdt[moving]) / GRAVITY
+    return out
+
+
 def _col(columns: dict[str, np.ndarray], name: str) -> np.ndarray | None:
     a = columns.get(name)
     if a is None:
@@ -304,6 +348,15 @@ def _fresh(*cols: np.ndarray) -> np.ndarray:
             changed[1:] |= np.diff(c[idx]) != 0
         fresh[idx[changed]] = True
     return fresh
+
+
+def _every(dist: np.ndarray, step_m: float) -> np.ndarray:
+    """Rows where the travelled distance enters a new `step_m` bin (the first row included)."""
+    d = np.nan_to_num(np.asarray(dist, float))
+    b = np.floor(d / step_m)
+    out = np.ones(len(d), bool)
+    out[1:] = b[1:] != b[:-1]
+    return out
 
 
 def _held_note(name: str, col: np.ndarray, fresh: np.ndarray, warnings: list[str]) -> None:
@@ -440,7 +493,9 @@ def fuse_ride(
     # outside profile: a column, or a GPX matched to the accepted fixes
     e = _col(columns, "elevation_m")
     if e is not None:
-        e = np.where(_fresh(e), e, np.nan)
+        # a profile says something per metre of road, not per row: a new value, or the same value
+        # again once the car has moved on (a flat stretch keeps holding the altitude down)
+        e = np.where(_fresh(e) | _every(dist, cfg.profile_every_m), e, np.nan)
     if profile is not None:
         if track_ok.any():
             m = S.match_profile(np.where(track_ok, lat, np.nan), lon, dist, *profile)
@@ -457,13 +512,23 @@ def fuse_ride(
         zs[SRC_PROFILE], sig[SRC_PROFILE] = e, np.full(n, cfg.sigma_profile_m)
         meas["profile"] = e
 
+    # longitudinal accelerometer: a slope sensor while moving
+    acc = _col(columns, "accel_long_mps2")
+    if acc is not None:
+        z = accel_slope(t, _col(columns, "speed_mps"), acc, cfg)
+        if np.isfinite(z).any():
+            zs[SRC_ACCEL], sig[SRC_ACCEL] = z, np.full(n, cfg.sigma_accel_slope)
+        else:
+            warnings.append("accel_long_mps2: no sample while moving (or no speed_mps): accelerometer unused")
+
+    relative = (SRC_BARO, SRC_ACCEL)
     absolute = any(k in zs for k in (SRC_DEM, SRC_GNSS, SRC_PROFILE))
-    absolute = absolute and any(np.isfinite(zs[k]).any() & np.isfinite(sig[k]).any() for k in zs if k != SRC_BARO)
-    if not absolute and SRC_BARO in zs:
+    absolute = absolute and any(np.isfinite(zs[k]).any() & np.isfinite(sig[k]).any() for k in zs if k not in relative)
+    if not absolute and any(k in zs for k in relative):
         warnings.append("no absolute source (DEM, GNSS, profile): altitude relative to the ride start")
     f = ElevationFilter(cfg, absolute=absolute)
 
-    order = [k for k in (SRC_PROFILE, SRC_DEM, SRC_GNSS, SRC_BARO) if k in zs]
+    order = [k for k in (SRC_PROFILE, SRC_DEM, SRC_GNSS, SRC_BARO, SRC_ACCEL) if k in zs]
     # the filter steps only through rows that carry a measurement (a 50 Hz bus log has a new
     # pressure on one row in five); rows between take the last step's state moved along the slope
     active = np.zeros(n, bool)

@@ -74,8 +74,15 @@ def virtual_drive(
     temp_coeff_pa_per_k: float = 1.5,
     garage_s: float = 60.0,
     include_profile: bool = False,
+    accel_bias_mps2: float | None = None,
+    profile_step_m: float = 25.0,
 ) -> VirtualDrive:
-    """Out-and-back ride on the route with stops; GNSS columns filled at 1 Hz, NaN between."""
+    """Out-and-back ride on the route with stops; GNSS columns filled at 1 Hz, NaN between.
+
+    `include_profile`: an outside profile (`elevation_m`), the terrain every `profile_step_m`,
+    linearly interpolated between, metre-rounded (a route planner's; 500 m is a coarse one).
+    `accel_bias_mps2`: adds a longitudinal accelerometer (`accel_long_mps2`) with this mounting bias,
+    reading dv/dt + g·sin α + the body's pitch on braking and accelerating + vibration noise."""
     rng = np.random.default_rng(seed)
     xr, lat_r, lon_r = route_points()
     h_r = dem.lookup(lat_r, lon_r)
@@ -178,9 +185,16 @@ def virtual_drive(
         "pdop": np.round(pdop, 1),
     }
     if include_profile:
-        # a route planner's profile: the terrain 25 m apart, smoothed, metre-rounded
-        prof = np.round(np.interp(np.round(x / 25) * 25, xr, h_r) + 0.8, 0)
+        # a route planner's profile: the terrain every profile_step_m, interpolated, metre-rounded
+        knots = np.arange(0.0, L + profile_step_m, profile_step_m)
+        prof = np.round(np.interp(x, knots, np.interp(knots, xr, h_r)) + 0.8, 0)
         cols["elevation_m"] = prof
+    if accel_bias_mps2 is not None:
+        dvdt = np.gradient(speed, t_s)
+        sin_a = np.sin(np.arctan(slope))
+        pitch = -0.008 * dvdt  # rad: the body dips nose-down braking, up accelerating (0.008 rad per m/s²)
+        noise = rng.normal(0.0, 0.05, n) + _gauss_markov(rng, n, dt, np.full(n, 0.02), 2.0)
+        cols["accel_long_mps2"] = np.round(dvdt + 9.80665 * (sin_a + pitch) + accel_bias_mps2 + noise, 3)
     return VirtualDrive(cols, h, slope, road)
 
 

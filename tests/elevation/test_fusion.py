@@ -386,3 +386,44 @@ def test_coarse_pressure_resolution_is_not_called_frozen():
     rep2 = S.SourceReport()
     S.check_pressure(frozen, cols["t_s"], frozen_s=3.0, report=rep2)
     assert any("frozen" in m for m in rep2.messages)
+
+
+@pytest.mark.parametrize("bias", [0.0, 0.03])
+def test_accelerometer_sharpens_a_coarse_profile(bayreuth, bias):
+    """A planner profile every 500 m (metre-rounded, straight between) misses the short hills; the
+    accelerometer (dv/dt + g·sin α, pitch, vibration, a mounting bias) sees them, and the profile
+    holds the bias: the fused slope is much closer to the true road than the profile's, and the fused
+    altitude stays on the profile's level, which the accelerometer alone cannot give."""
+    vd = virtual_drive(bayreuth, seed=4, include_profile=True, profile_step_m=500.0, accel_bias_mps2=bias)
+    c = vd.columns
+    keys = ("t_s", "speed_mps", "battery_voltage_v", "battery_current_a")
+    coarse = F.fuse_ride({k: c[k] for k in (*keys, "elevation_m")})
+    accel = F.fuse_ride({k: c[k] for k in (*keys, "accel_long_mps2")})
+    both = F.fuse_ride({k: c[k] for k in (*keys, "elevation_m", "accel_long_mps2")})
+    rmse = {name: _score(vd, r)[0] for name, r in (("profile", coarse), ("accel", accel), ("both", both))}
+    print(f"\nbias {bias} m/s²: slope RMSE " + ", ".join(f"{k} {v:.4f}" for k, v in rmse.items()))
+    assert both.sources == ["profile", "accelerometer"]
+    assert rmse["both"] < 0.5 * rmse["profile"]
+    assert rmse["both"] < 1.5 * rmse["accel"]  # the profile's straight segments cost a little sharpness
+    # the altitude stays on the profile's level: the bias (0.3 % of g) does not make it drift away
+    moving = c["speed_mps"] > 0.05
+    err_both = np.percentile(np.abs(both.altitude_m - vd.truth_altitude_m)[moving], 95)
+    err_profile = np.percentile(np.abs(coarse.altitude_m - vd.truth_altitude_m)[moving], 95)
+    assert err_both < err_profile + 0.5
+    # alone, the accelerometer gives a relative altitude and says so
+    assert any("relative" in w for w in accel.warnings)
+
+
+def test_accelerometer_slope_is_zero_for_a_flat_road_under_acceleration():
+    """Accelerating and braking on a flat road: the accelerometer reads dv/dt only, so its slope is 0
+    within noise — the speed derivative and the accelerometer are filtered alike (no lag = no false hill)."""
+    t = np.arange(0.0, 120.0, 0.1)
+    v = 8.0 + 6.0 * np.sin(2 * np.pi * t / 20.0)  # ±1.9 m/s² swings
+    a = np.gradient(v, t)
+    z = F.accel_slope(t, v, a, F.FusionConfig())
+    assert np.nanmax(np.abs(z[20:-20])) < 2e-3
+    # on a 4 % road the same swings give 4 %
+    z = F.accel_slope(t, v, a + 9.80665 * np.sin(np.arctan(0.04)), F.FusionConfig())
+    assert abs(np.nanmedian(z) - np.sin(np.arctan(0.04))) < 1e-3
+    # standing: no slope from the accelerometer at all
+    assert np.isnan(F.accel_slope(t, np.zeros_like(t), a, F.FusionConfig())).all()

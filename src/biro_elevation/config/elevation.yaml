@@ -32,6 +32,11 @@ elevation:
     gnss_base_m: 2.5                 # GNSS altitude per unit pDOP, m (pDOP 2 -> 5 m)
     gnss_max_pdop: 7.0               # GNSS altitude rejected above (paper 3.1.2: <=4 good, 5-7 acceptable, >7 poor)
     sigma_profile_m: 1.5             # outside (route planner) elevation profile, m
+    profile_every_m: 10.0            # an unchanged profile value is fused again after this distance, m
+    sigma_accel_slope: 0.03          # one accelerometer slope sample (10 Hz; pitch, vibration); ride files
+                                     # with accel_long_mps2 only, the node has no accelerometer topic yet
+    accel_window_s: 1.0              # accelerometer and wheel-speed derivative averaged alike over this, s
+    accel_min_speed_mps: 1.0         # accelerometer slope used only above this speed (braking pitch), m/s
     # --- gates and robustness
     gate_sigma: 4.0                  # innovation gate, standard deviations
     baro_gate_floor_m: 2.0           # baro refused by the gate only beyond this innovation, m (spikes are
