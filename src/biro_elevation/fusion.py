@@ -24,8 +24,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
-from scipy.ndimage import uniform_filter1d
 
+from biro_core.atmosphere import G0
+from biro_core.numerics import smooth_derivative
 from biro_elevation import sources as S
 
 if TYPE_CHECKING:
@@ -38,7 +39,6 @@ SOURCE_NAMES = {
 _H_BARO = np.array([[1.0, 0.0, 1.0]])
 _H_ABS = np.array([[1.0, 0.0, 0.0]])
 _H_SLOPE = np.array([[0.0, 1.0, 0.0]])
-GRAVITY = 9.80665
 
 
 def _inv(m: np.ndarray) -> np.ndarray:
@@ -62,7 +62,7 @@ class FusionConfig:
     sigma_profile_m: float = 1.5  # outside (route planner) profile error
     profile_every_m: float = 10.0  # an unchanged profile value is fused again after this distance
     sigma_accel_slope: float = 0.03  # 1σ of one accelerometer slope sample (10 Hz; vibration, pitch)
-    accel_window_s: float = 1.0  # accelerometer and wheel-speed derivative averaged alike over this
+    accel_window_s: float = 2.0  # accelerometer and wheel speed smoothed alike over this (as the ride's dv/dt)
     accel_min_speed_mps: float = 1.0  # below: pitch on braking and creeping swamps the slope
     gate_sigma: float = 4.0  # innovation gate, in standard deviations of the innovation
     baro_gate_floor_m: float = 2.0  # baro refused only beyond this too (spikes are caught earlier)
@@ -296,9 +296,10 @@ def _gnss_distance(t_s, lat, lon, ok) -> np.ndarray:
 def accel_slope(t_s: np.ndarray, speed: np.ndarray | None, accel: np.ndarray, cfg: FusionConfig) -> np.ndarray:
     """sin α = (a_long − dv/dt)/g per row while moving, NaN elsewhere.
 
-    A forward accelerometer reads dv/dt + g·sin α (positive uphill along travel). Both signals are
-    averaged over the same `accel_window_s` so their lags match: a mismatch would turn every
-    acceleration into a false slope."""
+    A forward accelerometer reads dv/dt + g·sin α (positive uphill along travel). The accelerometer
+    and dv/dt come out of the same local polynomial fit over `accel_window_s` (the one the ride's
+    acceleration uses, `numerics.smooth_derivative`), so their lags match: a mismatch would turn
+    every acceleration into a false slope."""
     n = len(t_s)
     out = np.full(n, np.nan)
     if speed is None or n < 3:
@@ -309,15 +310,10 @@ def accel_slope(t_s: np.ndarray, speed: np.ndarray | None, accel: np.ndarray, cf
         return out
     v = np.interp(i, i[v_ok], speed[v_ok])
     a = np.interp(i, i[a_ok], accel[a_ok])
-    dt = np.diff(t_s)
-    step = float(np.median(dt[dt > 0])) if (dt > 0).any() else 0.1
-    w = max(1, int(round(cfg.accel_window_s / step)))
-    v_s = uniform_filter1d(v, w, mode="nearest")
-    a_s = uniform_filter1d(a, w, mode="nearest")
-    t_u = t_s + 1e-9 * i  # strictly increasing for the derivative (repeated stamps)
-    dvdt = np.gradient(v_s, t_u)
+    v_s, dvdt = smooth_derivative(t_s, v, cfg.accel_window_s)
+    a_s, _ = smooth_derivative(t_s, a, cfg.accel_window_s)
     moving = a_ok & v_ok & (v_s > cfg.accel_min_speed_mps)
-    out[moving] = (a_s[moving] - dvdt[moving]) / GRAVITY
+    out[moving] = (a_s[moving] - dvdt[moving]) / G0
     return out
 
 

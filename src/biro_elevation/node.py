@@ -40,7 +40,7 @@ FUSION_PARAMS: dict[str, tuple[str, float, float]] = {
     "sigma_profile_m": ("1σ of an outside elevation profile, m", 0.01, 100.0),
     "profile_every_m": ("an unchanged profile value is fused again after this distance, m", 0.1, 10000.0),
     "sigma_accel_slope": ("1σ of one accelerometer slope sample (ride files with accel_long_mps2)", 1e-4, 1.0),
-    "accel_window_s": ("accelerometer and speed derivative averaged alike over this, s", 0.01, 10.0),
+    "accel_window_s": ("accelerometer and wheel speed smoothed alike (local fit) over this, s", 0.01, 10.0),
     "accel_min_speed_mps": ("accelerometer slope used only above this speed, m/s", 0.0, 20.0),
     "gate_sigma": ("innovation gate, standard deviations", 1.0, 100.0),
     "baro_gate_floor_m": ("barometer refused by the gate only beyond this innovation, m", 0.0, 1000.0),

@@ -15,13 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from biro_core.atmosphere import G0
 from biro_elevation.sources import EARTH_R
 
 # A ~3 km route north-east of the Bayreuth reference point (49.949784, 11.57517): (heading °, metres).
 BAYREUTH_START = (49.9498, 11.5752)
 BAYREUTH_LEGS = ((30.0, 1200.0), (60.0, 1000.0), (100.0, 800.0))
 ISA_LAPSE = 0.0065  # K/m
-ISA_EXP = 9.80665 * 0.0289644 / (8.31446 * ISA_LAPSE)  # g·M/(R·L) = 5.2559
+ISA_EXP = G0 * 0.0289644 / (8.31446 * ISA_LAPSE)  # g·M/(R·L) = 5.2559
 
 
 @dataclass
@@ -194,7 +195,7 @@ def virtual_drive(
         sin_a = np.sin(np.arctan(slope))
         pitch = -0.008 * dvdt  # rad: the body dips nose-down braking, up accelerating (0.008 rad per m/s²)
         noise = rng.normal(0.0, 0.05, n) + _gauss_markov(rng, n, dt, np.full(n, 0.02), 2.0)
-        cols["accel_long_mps2"] = np.round(dvdt + 9.80665 * (sin_a + pitch) + accel_bias_mps2 + noise, 3)
+        cols["accel_long_mps2"] = np.round(dvdt + G0 * (sin_a + pitch) + accel_bias_mps2 + noise, 3)
     return VirtualDrive(cols, h, slope, road)
 
 

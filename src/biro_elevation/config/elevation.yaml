@@ -35,7 +35,7 @@ elevation:
     profile_every_m: 10.0            # an unchanged profile value is fused again after this distance, m
     sigma_accel_slope: 0.03          # one accelerometer slope sample (10 Hz; pitch, vibration); ride files
                                      # with accel_long_mps2 only, the node has no accelerometer topic yet
-    accel_window_s: 1.0              # accelerometer and wheel-speed derivative averaged alike over this, s
+    accel_window_s: 2.0              # accelerometer and wheel speed smoothed alike (local fit) over this, s
     accel_min_speed_mps: 1.0         # accelerometer slope used only above this speed (braking pitch), m/s
     # --- gates and robustness
     gate_sigma: 4.0                  # innovation gate, standard deviations
