@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT / "src"))
 from biro_core.cli import main as biro  # noqa: E402
 from biro_core.diagnose import diagnose_rides, terminal_power  # noqa: E402
 from biro_core.fit import energy_error_pct, fit_profile  # noqa: E402
+from biro_core.importers import MIN_PARKED_S, MIN_STANDBY_W, parked_standby_draw  # noqa: E402
 from biro_core.model import Model  # noqa: E402
 from biro_core.profile import load_profile  # noqa: E402
 from biro_core.ride import load_ride, prepare_ride  # noqa: E402
@@ -243,7 +244,7 @@ def main() -> int:
         t1 = time.time()
         loo = leave_one_out(work, start, SUMMER + WINTER)
         simple = leave_one_out(work, start, SUMMER + WINTER, simple=True)
-        trust = {t: aux_trust(work, t, p_summer) for t in SUMMER + WINTER}
+        trust = {t: aux_trust(work, t) for t in SUMMER + WINTER}
         table("6. Leave-one-out over all 27 trips (calibrated on the other 26 from the start profile, aux given)",
               ["trip", "energy error % (bmw_i3 structure)", "simple model %", "logged aux"],
               [[n, f"{e:+.1f}", f"{simple[n]:+.1f}", trust[n] or "plausible"] for n, e in loo.items()])
@@ -298,22 +299,24 @@ def plot(path: Path, before: dict, after: dict, aux: dict) -> None:
     print(f"wrote {path}")
 
 
-def aux_trust(work: Path, trip: str, profile) -> str:
+MAX_STANDBY_W = 1200.0  # parked, more than this above the logged aux: an unlogged load (A13's heater)
+
+
+def aux_trust(work: Path, trip: str) -> str:
     """'' when the logged aux fits the battery power while parked, else why not (a data check, no model fit):
-    parked, the battery must supply the logged aux plus the car's idle draw (≈ 0.5 kW in every winter trip)."""
+    parked, battery − logged aux is the car's own standby draw (470–590 W wherever the heating log is
+    verified), measured by the importer's own `parked_standby_draw`."""
     tel = load_ride(work / f"{trip}.csv")
     if "left out" in tel.meta.get("aux_source", ""):
         return "heating channel dropped by the importer"
-    ride = prepare_ride(tel, profile)
-    parked = ride.inputs.speed < 0.05
-    w = ride.weights * parked
-    if w.sum() < 10.0:
+    parked_s, bat_w, aux_w = parked_standby_draw(tel)
+    if parked_s < MIN_PARKED_S:
         return ""
-    excess = float(np.sum(w * (ride.measured_power - ride.inputs.aux_known_w)) / w.sum())
-    if excess < 0.0:
-        return f"aux above the battery power while parked ({excess:+.0f} W)"
-    if excess > 1200.0:
-        return f"battery {excess:.0f} W above the logged aux while parked"
+    standby_w = bat_w - aux_w
+    if standby_w < MIN_STANDBY_W:
+        return f"standby draw under the logged aux {standby_w:.0f} W while parked (< {MIN_STANDBY_W:.0f} W)"
+    if standby_w > MAX_STANDBY_W:
+        return f"battery {standby_w:.0f} W above the logged aux while parked"
     return ""
 
 

@@ -429,22 +429,33 @@ def import_tum(
     return ImportResult(tel, notes)
 
 
+def parked_standby_draw(tel: Telemetry) -> tuple[float, float, float]:
+    """(parked s, battery W, logged aux W): time-weighted means while parked (speed < 0.1 m/s).
+
+    Battery minus aux is the car's own standby draw; the importer's CAN-heating check and the
+    real-data study's aux check both judge a trip's aux log by it. NaN means when never parked."""
+    v = tel.column("speed_mps")
+    p_bat = tel.column("battery_voltage_v") * tel.column("battery_current_a")
+    t = tel.column("t_s")
+    aux = tel.columns["aux_power_w"] if tel.has("aux_power_w") else np.zeros_like(t)
+    dt = np.diff(t, append=t[-1])
+    parked = (v < PARKED_MPS) & np.isfinite(p_bat) & np.isfinite(aux)
+    parked_s = float(np.sum(dt[parked]))
+    if parked_s <= 0.0:
+        return 0.0, math.nan, math.nan
+    bat_w = float(np.sum(dt[parked] * p_bat[parked]) / parked_s)
+    aux_w = float(np.sum(dt[parked] * aux[parked]) / parked_s)
+    return parked_s, bat_w, aux_w
+
+
 def _can_heating_check(tel: Telemetry) -> str:
     """'' when the standby draw left under CAN heating + A/C while parked is plausible, else the reason.
 
     Summer CAN heating reads kilowatts with the heater off; the car's own standby draw (battery
     power minus heating and A/C) then comes out negative or near zero, which no car does."""
-    v = tel.column("speed_mps")
-    p_bat = tel.column("battery_voltage_v") * tel.column("battery_current_a")
-    aux = tel.columns["aux_power_w"]
-    t = tel.column("t_s")
-    dt = np.diff(t, append=t[-1])
-    parked = (v < PARKED_MPS) & np.isfinite(p_bat) & np.isfinite(aux)
-    parked_s = float(np.sum(dt[parked]))
+    parked_s, bat_w, aux_w = parked_standby_draw(tel)
     if parked_s < MIN_PARKED_S:
         return ""
-    bat_w = float(np.sum(dt[parked] * p_bat[parked]) / parked_s)  # time-weighted means
-    aux_w = float(np.sum(dt[parked] * aux[parked]) / parked_s)
     standby_w = bat_w - aux_w
     if standby_w >= MIN_STANDBY_W:
         return ""

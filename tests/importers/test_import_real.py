@@ -11,7 +11,7 @@ import pytest
 
 from biro_core.cli import main
 from biro_core.errors import BiroInputError
-from biro_core.importers import KEPT, import_ride, parse_map
+from biro_core.importers import KEPT, import_ride, parked_standby_draw, parse_map
 from biro_core.telemetry import read_telemetry
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -86,19 +86,6 @@ def test_trip_a01_energy_signs_and_aux_source(tmp_path: Path) -> None:
     assert tel.meta["start_utc"] == "2019-06-25T11:21:14+00:00"  # 13:21:14 CEST in the overview
 
 
-def _parked_means(tel) -> tuple[float, float, float]:
-    """Parked seconds and time-weighted parked means of battery power and aux_power_w (W)."""
-    t = tel.column("t_s")
-    dt = np.diff(t, append=t[-1])
-    p_bat = tel.column("battery_voltage_v") * tel.column("battery_current_a")
-    aux = tel.column("aux_power_w") if tel.has("aux_power_w") else np.zeros_like(t)
-    parked = (tel.column("speed_mps") < 0.1) & np.isfinite(aux)
-    s = float(np.sum(dt[parked]))
-    if s == 0.0:  # A02 never stops
-        return 0.0, float("nan"), float("nan")
-    return s, float(np.sum(dt[parked] * p_bat[parked]) / s), float(np.sum(dt[parked] * aux[parked]) / s)
-
-
 @pytest.mark.realdata
 def test_summer_can_heating_left_out_where_implausible() -> None:
     """CAN heating is dropped where it leaves the car's standby draw (battery − heating − A/C while
@@ -116,7 +103,7 @@ def test_summer_can_heating_left_out_where_implausible() -> None:
             assert src == "Heating Power CAN [kW] + AirCon Power [kW]", (trip, src)
         else:  # A01, A02 and all B trips log LIN heating, preferred unchanged
             assert src.startswith("Heating Power LIN [W]"), (trip, src)
-        parked_s, bat_w, aux_w = _parked_means(tel)
+        parked_s, bat_w, aux_w = parked_standby_draw(tel)  # its numbers: the synthetic test below
         if tel.has("aux_power_w") and parked_s >= 10.0 and trip not in dropped:
             assert bat_w - aux_w >= 300.0, (trip, bat_w, aux_w)
     tel = import_ride(base / "bmw_i3_tum" / "TripB05.csv.gz", "tum-bmw-i3", aux=False).telemetry
@@ -274,6 +261,9 @@ def test_tum_can_heating_standby_rule_and_acceleration(tmp_path: Path) -> None:
         p.write_bytes(gzip.compress((head + "\n" + "\n".join(rows) + "\n").encode("latin-1")))
         tel = import_ride(p, "tum-bmw-i3").telemetry
         np.testing.assert_allclose(tel.column("accel_long_mps2"), 0.25)
+        parked_s, bat_w, aux_w = parked_standby_draw(tel)
+        assert parked_s == pytest.approx(20.0) and bat_w == pytest.approx(1170.0)
+        assert aux_w == pytest.approx(100.0 if dropped else 500.0)  # after the check: A/C alone when dropped
         if dropped:
             np.testing.assert_allclose(tel.column("aux_power_w"), 100.0)
             src = tel.meta["aux_source"]
