@@ -304,7 +304,7 @@ MAX_STANDBY_W = 1200.0  # parked, more than this above the logged aux: an unlogg
 
 def aux_trust(work: Path, trip: str) -> str:
     """'' when the logged aux fits the battery power while parked, else why not (a data check, no model fit):
-    parked, battery − logged aux is the car's own standby draw (470–590 W wherever the heating log is
+    parked, battery − logged aux is the car's own standby draw (468–591 W wherever the heating log is
     verified), measured by the importer's own `parked_standby_draw`."""
     tel = load_ride(work / f"{trip}.csv")
     if "left out" in tel.meta.get("aux_source", ""):

@@ -368,9 +368,9 @@ TUM_AIRCON = "AirCon Power [kW]"
 PARKED_MPS = 0.1
 MIN_PARKED_S = 10.0
 # Parked, battery power - heating - A/C is the car's own standby draw (drive electronics, 12 V
-# DC/DC): 470-590 W wherever the heating log is verified (LIN heating, B trips) or there is no
-# heating (A01, A11, A12: 510-560 W). Below about half of that, the CAN heating reads more than
-# the heater drew (summer caveat), so it is left out.
+# DC/DC): 468-591 W wherever the heating log is verified (LIN heating, B trips) or there is no
+# heating (A01, A11, A12: 509-558 W; `pytest tests/importers -s -k can_heating` prints them). Below
+# about half of that, the CAN heating reads more than the heater drew (summer caveat): left out.
 MIN_STANDBY_W = 300.0
 
 

@@ -104,6 +104,9 @@ def test_summer_can_heating_left_out_where_implausible() -> None:
         else:  # A01, A02 and all B trips log LIN heating, preferred unchanged
             assert src.startswith("Heating Power LIN [W]"), (trip, src)
         parked_s, bat_w, aux_w = parked_standby_draw(tel)  # its numbers: the synthetic test below
+        if parked_s > 0:  # quoted in docs/real-data.md §0 (pytest tests/importers -s -k can_heating)
+            print(f"{trip}: parked {parked_s:.0f} s, battery {bat_w:.0f} W, standby draw {bat_w - aux_w:.0f} W "
+                  f"({src.split(';')[0]})")
         if tel.has("aux_power_w") and parked_s >= 10.0 and trip not in dropped:
             assert bat_w - aux_w >= 300.0, (trip, bat_w, aux_w)
     tel = import_ride(base / "bmw_i3_tum" / "TripB05.csv.gz", "tum-bmw-i3", aux=False).telemetry

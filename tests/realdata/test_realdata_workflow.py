@@ -124,16 +124,18 @@ def heldout_errors(i3_trips, start_profile) -> dict[str, float]:
 
 def test_energy_error_on_trips_not_used_for_calibration(heldout_errors):
     a = np.abs(np.array(list(heldout_errors.values())))
+    b = np.abs([e for t, e in heldout_errors.items() if t.startswith("TripB")])
+    print(f"\nthree folds: median |error| {np.median(a):.1f} %, p90 {np.percentile(a, 90):.1f} %, "
+          f"winter median {np.median(b):.1f} %")  # quoted in docs/real-data.md §6
     # NREL FASTSim 3.1 given the same logged HVAC power: median 6.9–7.9 %, p90 15 %. Ours beats its median;
     # its p90 is set by trips whose logged auxiliaries are known to be wrong (docs/real-data.md)
     assert np.median(a) < 6.9, heldout_errors
     assert np.percentile(a, 90) < 20.0, heldout_errors
     # the winter trips (heating logged on LIN, the reliable channel) are predicted well
-    b = np.abs([e for t, e in heldout_errors.items() if t.startswith("TripB")])
     assert np.median(b) < 5.0, heldout_errors
 
 
-@pytest.mark.xfail(strict=True, reason="goal not reached: p90 17 % on held-out trips (docs/real-data.md)")
+@pytest.mark.xfail(strict=True, reason="goal not reached: p90 18 % on held-out trips (docs/real-data.md)")
 def test_energy_error_goal_of_the_issue(heldout_errors):
     """The issue's goal: well under a simple calibrated model with a cold road-load term (3.5 %, 9.4 %)."""
     a = np.abs(np.array(list(heldout_errors.values())))

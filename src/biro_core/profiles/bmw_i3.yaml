@@ -5,7 +5,7 @@
 # (docs/real-data.md: the steps, the commands, the errors on held-out trips).
 # Calibrated by `biro fit` on 27 rides (TripA01.csv, TripA02.csv, TripA03.csv, TripA04.csv, TripA05.csv, TripA06.csv, TripA07.csv, TripA08.csv, TripA09.csv, TripA10.csv, TripA11.csv, TripA12.csv, TripA13.csv, TripA14.csv, TripA15.csv, TripA16.csv, TripB02.csv, TripB03.csv, TripB05.csv, TripB06.csv, TripB11.csv, TripB13.csv, TripB16.csv, TripB17.csv, TripB18.csv, TripB19.csv, TripB20.csv).
 # Fitted: inertia.rotating_mass_factor, road_load.f2_n_s2_per_m2, drive_map.c0_w, drive_map.c1_w_s_per_rad, drive_map.c2_w_per_nm2, drive_map.k_power, drive_map.idle_power_w, cold_road_load.per_kelvin.
-# Energy error after the fit: median -1.98 %, p90 |error| 14.54 %.
+# Energy error after the fit: median -1.97 %, p90 |error| 14.52 %.
 name: bmw_i3
 description: BMW i3 60 Ah (BEV, 125 kW), real-world road load, drive-train loss map, cold road load
 vehicle:
@@ -48,23 +48,23 @@ model:
 - cold_road_load
 effects:
   inertia:
-    rotating_mass_factor: 1.231217
+    rotating_mass_factor: 1.230671
   road_load:
     f0_n: 105.0
     f1_n_s_per_m: 6.6
-    f2_n_s2_per_m2: 0.180061
+    f2_n_s2_per_m2: 0.179368
   grade: {}
   drive_map:
     gear_ratio: 9.665
-    c0_w: 313.744378
+    c0_w: 313.532792
     c1_w_s_per_rad: 0.0
-    c2_w_per_nm2: 0.13984
-    k_power: 0.06219
-    idle_power_w: 587.122256
+    c2_w_per_nm2: 0.138842
+    k_power: 0.062581
+    idle_power_w: 588.341787
   battery_resistance:
     r_i_ohm: 0.1
   regen:
     max_force_n: 3500.0
     soc_limit: 0.95
   cold_road_load:
-    per_kelvin: 0.014739
+    per_kelvin: 0.014808
