@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 from biro_core.effects import parse_effect_spec
-from biro_core.errors import BiroInputError
 from biro_core.model import Model
 from biro_core.profile import load_profile
 from biro_core.ride import load_ride, prepare_ride
@@ -38,12 +37,9 @@ def build_model(profile_name: str, drops: list[str], adds: list[str]) -> tuple[M
     model = Model(load_profile(profile_name))
     for text in drops:
         model = model.without(parse_effect_spec(text).name)
-    additions = []
-    for text in adds:
-        spec = parse_effect_spec(text)
-        if spec.name in [d.split(":")[0].strip() for d in drops]:
-            raise BiroInputError(f"effect '{spec.name}' is both dropped and added")
-        additions.append((spec.name, spec.values))
+    # contract §3: default − drops + adds, so `--drop X --add X` is the model without X plus X (fitted
+    # on the ride, or with the values given): how a user re-fits an effect of the profile.
+    additions = [(spec.name, spec.values) for spec in map(parse_effect_spec, adds)]
     return model, additions
 
 
