@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 
 from biro_core.errors import BiroInputError
@@ -16,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "import": ("biro_core.commands.import_ride", "convert real logs (TUM BMW i3, LeafSpy, any CSV) to telemetry CSV"),
     "table2": ("biro_core.commands.table2", "ingest paper Table 2, check it, fit motor losses and R_i"),
     "breakdown": ("biro_core.commands.breakdown", "energy by effect and the crew-mass study (paper Figs. 17-18)"),
+    "effects": ("biro_core.commands.effects", "list the effect catalog: parameters, units, defaults, bounds (§2)"),
     "dem": ("biro_elevation.cli", "terrain height from elevation tiles (§5)"),
     "elevation": ("biro_elevation.cli", "fuse barometer, DEM and GNSS into altitude and slope (§5)"),
     "launch": ("biro_bringup.cli", "start the ROS 2 node graph, live or replaying a log or bag (§6)"),
@@ -27,8 +29,17 @@ def _module(name: str):
     return importlib.import_module(COMMANDS[name][0])
 
 
+def version() -> str:
+    """The installed distribution's version (pyproject.toml), so `biro --version` names what is really run."""
+    try:
+        return importlib.metadata.version("biro")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (biro is not installed; `pip install -e .`)"
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="biro", description="Energy estimation for the Estrima Biro.")
+    parser.add_argument("--version", action="version", version=f"biro {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_mod, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
