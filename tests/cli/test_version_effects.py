@@ -63,9 +63,10 @@ def test_effects_text_lists_every_effect_and_parameter(capsys):
     marked = {ln[2:].split(":")[0] for ln in lines if ln.startswith("* ")}
     assert marked == set(yaml.safe_load((PROFILES / "biro.yaml").read_text(encoding="utf-8"))["model"])
     for name, cls in catalog_module.CATALOG.items():
-        assert any(ln[2:].startswith(f"{name}: ") for ln in lines), name
+        head = next(i for i, ln in enumerate(lines) if ln[2:].startswith(f"{name}: "))
+        block = lines[head + 1: next((i for i in range(head + 1, len(lines)) if not lines[i]), len(lines))]
         for prm in cls.params:
-            row = next(ln for ln in lines if ln.strip().startswith(prm.name + " "))
+            row = next(ln for ln in block if ln.strip().startswith(prm.name + " "))
             assert prm.unit in row and f"[{prm.lower:g}, {prm.upper:g}]" in row
 
 
