@@ -21,8 +21,8 @@ from typing import NamedTuple
 import numpy as np
 
 from biro_core.errors import BiroInputError
+from biro_core.geo import from_local_m
 
-EARTH_RADIUS_M = 6_371_008.8  # mean radius (IUGG); flat-earth error over 2 km is < 1 mm
 SLOPE_WINDOW_M = 20.0  # elevation smoothing window for slope_at (full width)
 
 
@@ -143,9 +143,7 @@ def latlon_from_track(
     psi_mid = 0.5 * (heading_rad[1:] + heading_rad[:-1])
     north = np.concatenate(([0.0], np.cumsum(dd * np.cos(psi_mid))))
     east = np.concatenate(([0.0], np.cumsum(dd * np.sin(psi_mid))))
-    lat = lat0_deg + np.degrees(north / EARTH_RADIUS_M)
-    lon = lon0_deg + np.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
-    return lat, lon
+    return from_local_m(east, north, lat0_deg, lon0_deg)
 
 
 def flat_route(length_m: float, heading_rad: float = 0.0, elevation_m: float = 0.0,

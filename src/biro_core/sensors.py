@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WHEEL_RADIUS_M = 0.2526  # paper Table 2; converts the CAN wheel speed step to m/s
+from biro_core.geo import from_local_m
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,6 @@ class SensorNoise:
     # CAN wheel speed (DBC MotorSpeedL/R: 0.01 rad/s steps), speed = r · mean(left, right)
     wheel_speed_step_rad_s: float = 0.01
     wheel_speed_noise_rad_s: float = 0.04  # ~1 cm/s per wheel; encoders read 0 at standstill
-    wheel_radius_m: float = WHEEL_RADIUS_M
     standstill_mps: float = 0.05
     # pack voltage and current (DBC PackVoltage 0.01 V, PackCurrent 0.1 A)
     voltage_step_v: float = 0.01
@@ -62,7 +61,6 @@ class SensorNoise:
 
 
 DEFAULT_NOISE = SensorNoise()
-EARTH_RADIUS_M = 6_371_008.8
 
 
 def quantize(x: np.ndarray, step: float) -> np.ndarray:
@@ -113,9 +111,16 @@ def gnss_fix_mask(t_s: np.ndarray, rate_hz: float) -> np.ndarray:
 
 
 def apply_sensor_noise(
-    columns: dict[str, np.ndarray], rng: np.random.Generator, params: SensorNoise = DEFAULT_NOISE
+    columns: dict[str, np.ndarray],
+    rng: np.random.Generator,
+    params: SensorNoise = DEFAULT_NOISE,
+    *,
+    wheel_radius_m: float,
 ) -> dict[str, np.ndarray]:
     """Noisy, quantized copies of the true telemetry columns; unknown columns copied as they are.
+
+    `wheel_radius_m` is the vehicle's (its profile's `wheel_radius_m`, e.g. `Model.wheel_radius`):
+    the wheel encoders quantize rad/s, so the speed's step and noise scale with it.
 
     GNSS columns (lat_deg, lon_deg, gnss_alt_m, pdop, heading_deg as GNSS course) hold values
     only on fixes (1 Hz) and NaN between. pDOP is drawn as a slow process in [1.5, 4] and sets
@@ -132,13 +137,13 @@ def apply_sensor_noise(
 
     if "speed_mps" in out:
         v = out["speed_mps"]
-        omega = v / p.wheel_radius_m
+        omega = v / wheel_radius_m
         wheels = []
         for _ in range(2):
             w = omega + p.wheel_speed_noise_rad_s * rng.standard_normal(n)
             w = quantize(w, p.wheel_speed_step_rad_s)
             wheels.append(np.where(v < p.standstill_mps, 0.0, w))  # no encoder pulses: reads 0
-        out["speed_mps"] = np.maximum(0.5 * (wheels[0] + wheels[1]) * p.wheel_radius_m, 0.0)
+        out["speed_mps"] = np.maximum(0.5 * (wheels[0] + wheels[1]) * wheel_radius_m, 0.0)
 
     if "battery_voltage_v" in out:
         x = out["battery_voltage_v"] + p.voltage_noise_v * rng.standard_normal(n)
@@ -205,8 +210,7 @@ def _gnss(
     if "lat_deg" in out and "lon_deg" in out:
         lat = out["lat_deg"][fix]
         lon = out["lon_deg"][fix]
-        lat_n = lat + np.degrees(e_n / EARTH_RADIUS_M)
-        lon_n = lon + np.degrees(e_e / (EARTH_RADIUS_M * np.cos(np.radians(lat))))
+        lat_n, lon_n = from_local_m(e_e, e_n, lat, lon)
         fill("lat_deg", np.round(lat_n, 7))
         fill("lon_deg", np.round(lon_n, 7))
     if "gnss_alt_m" in out:

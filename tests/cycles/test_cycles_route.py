@@ -20,8 +20,8 @@ from biro_core.cycles import (
     read_cycle_csv,
 )
 from biro_core.errors import BiroInputError
+from biro_core.geo import EARTH_RADIUS_M
 from biro_core.route import (
-    EARTH_RADIUS_M,
     PAPER_EVENTS,
     PAPER_START_LAT,
     PAPER_START_LON,
@@ -85,31 +85,21 @@ def test_ece15_against_fastsim_nedc_urban_sample_by_sample() -> None:
 # --- WLTC class 1 ---------------------------------------------------------------------------
 
 
-def test_wltc1_from_shared_folder_and_env(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    d = _cycles_dir()
-    monkeypatch.setenv("BIRO_CYCLES", str(d))
-    c = load_cycle("wltc1")
+def test_wltc1_ships_and_biro_cycles_overrides(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("BIRO_CYCLES", raising=False)
+    c = load_cycle("wltc1")  # package data: no ../shared needed
     assert c.name == "wltc1" and c.duration_s == 1611.0
     assert c.speed_mps.max() * 3.6 == pytest.approx(64.4, abs=0.05)
     assert c.distance_m == pytest.approx(11_430, rel=0.005)  # WLTC class 1: 11.43 km
-    monkeypatch.setenv("BIRO_CYCLES", str(tmp_path))  # empty folder: falls back to the shared one
+    monkeypatch.setenv("BIRO_CYCLES", str(tmp_path))  # empty folder: falls back to the shipped table
     assert load_cycle("wltc1").duration_s == 1611.0
-
-
-def test_wltc1_missing_names_both_places(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    import biro_core.cycles as cycles
-
-    monkeypatch.setenv("BIRO_CYCLES", str(tmp_path / "nowhere"))
-    monkeypatch.setattr(cycles, "project_root", lambda: tmp_path / "proj")
-    with pytest.raises(BiroInputError) as exc:
-        load_cycle("wltc1")
-    msg = str(exc.value)
-    assert "BIRO_CYCLES" in msg and str(tmp_path / "nowhere") in msg
-    assert str(tmp_path / "shared" / "data" / "drive_cycles") in msg
+    (tmp_path / "wltc1.csv").write_text("t_s,speed_mps\n0,0\n1,2\n2,0\n")  # a file there wins
+    own = load_cycle("wltc1")
+    assert own.name == "wltc1" and own.duration_s == 2.0 and own.distance_m == pytest.approx(2.0)
 
 
 def test_unknown_cycle_name() -> None:
-    with pytest.raises(BiroInputError, match="paper-route, ece15, wltc1"):
+    with pytest.raises(BiroInputError, match="paper-route, ece15, eudc, nedc, wltc1, wmtc, wmtc1, udds"):
         load_cycle("nedc-typo")
 
 

@@ -8,16 +8,18 @@ import math
 import numpy as np
 import pytest
 
-from biro_core.sensors import (
-    DEFAULT_NOISE,
-    EARTH_RADIUS_M,
-    apply_sensor_noise,
-    gauss_markov,
-    gnss_fix_mask,
-    weather_drift,
-)
+from biro_core.geo import EARTH_RADIUS_M
+from biro_core.profile import load_profile
+from biro_core.sensors import DEFAULT_NOISE, gauss_markov, gnss_fix_mask, weather_drift
+from biro_core.sensors import apply_sensor_noise as _apply_sensor_noise
 
 P = DEFAULT_NOISE
+R_WHEEL = load_profile("biro").vehicle["wheel_radius_m"]  # the vehicle's number comes from its profile
+
+
+def apply_sensor_noise(cols, rng, params=P):
+    """The noise model for the Biro: its wheel radius from the 'biro' profile."""
+    return _apply_sensor_noise(cols, rng, params, wheel_radius_m=R_WHEEL)
 
 
 def _on_grid(x: np.ndarray, step: float) -> bool:
@@ -53,12 +55,22 @@ def test_speed_from_quantized_wheel_speeds_and_exact_standstill() -> None:
     assert np.all(s[: n // 2] == 0.0)  # encoders read zero at standstill
     err = s[n // 2 :] - 8.0
     per_wheel = math.hypot(P.wheel_speed_noise_rad_s, P.wheel_speed_step_rad_s / math.sqrt(12))
-    assert np.std(err) == pytest.approx(P.wheel_radius_m * per_wheel / math.sqrt(2), rel=0.03)
+    assert np.std(err) == pytest.approx(R_WHEEL * per_wheel / math.sqrt(2), rel=0.03)
     # the mean of two wheels moves in half steps of 0.01 rad/s
-    assert _on_grid(s, P.wheel_radius_m * P.wheel_speed_step_rad_s / 2)
+    assert _on_grid(s, R_WHEEL * P.wheel_speed_step_rad_s / 2)
     assert np.all(s >= 0)
     creep = apply_sensor_noise({"t_s": np.arange(100.0), "speed_mps": np.full(100, 0.03)}, np.random.default_rng(2))
     assert np.all(creep["speed_mps"] == 0.0)  # below 0.05 m/s the encoders give no pulses
+
+
+def test_wheel_radius_is_the_profiles() -> None:
+    """The encoders quantize rad/s: the speed step is r·0.005 rad/s for the radius the caller's profile gives."""
+    r_i3 = load_profile("bmw_i3").vehicle["wheel_radius_m"]
+    v = np.full(5000, 8.0)
+    cols = {"t_s": np.arange(5000) * 0.1, "speed_mps": v}
+    s = _apply_sensor_noise(cols, np.random.default_rng(2), wheel_radius_m=r_i3)["speed_mps"]
+    assert _on_grid(s, r_i3 * P.wheel_speed_step_rad_s / 2)
+    assert not _on_grid(s, R_WHEEL * P.wheel_speed_step_rad_s / 2)
 
 
 def test_soc_whole_percent_and_pedal_steps() -> None:
