@@ -12,7 +12,7 @@ import os
 import shutil
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -88,3 +88,23 @@ def real_data_dir() -> Path | None:
         return Path(env)
     p = PROJECT_ROOT.parent / "shared" / "data"
     return p if p.is_dir() else None
+
+
+REAL_DATA_HINT = "set BIRO_REAL_DATA to the shared data folder (or provide ../shared/data beside the project)"
+
+
+@pytest.fixture
+def real_data() -> Callable[[str], Path]:
+    """real_data("dem/N49E011.hgt.zip") -> the path inside the real-data folder; the test skips,
+    naming BIRO_REAL_DATA, when the folder or that file is missing (a fresh clone has neither)."""
+
+    def _need(relative: str = "") -> Path:
+        base = real_data_dir()
+        if base is None:
+            pytest.skip(f"real data not found: {REAL_DATA_HINT}")
+        path = base / relative
+        if not path.exists():
+            pytest.skip(f"real data {relative} not found in {base}: {REAL_DATA_HINT}")
+        return path
+
+    return _need

@@ -2,8 +2,11 @@
 
 - `ece15`: the elementary urban cycle built from its definition (UNECE R83 Annex 4a / Directive
   70/220/EEC: idle, accelerate, steady, decelerate segments to 15, 32, 50 km/h; 195 s, 1013 m).
-- `wltc1`: WLTC class 1, read from `wltc_class1_t_s_v_kmh.csv` in $BIRO_CYCLES or
-  `<project root>/../shared/data/drive_cycles` (never copied into the repository).
+- `nedc`: 4 x ECE-15 (above) + the EUDC table; `eudc` alone.
+- `wltc1` (WLTC class 1), `wmtc` (WMTC parts 1-3), `wmtc1` (its part 1, the class 1 cycle of
+  slow L-category vehicles), `udds`: regulatory tables shipped as package data
+  (`biro_core/data/cycles/*.csv`, converted by scripts/convert_cycles.py, which names the source
+  and license in each file's header). A file of the same name in `$BIRO_CYCLES` overrides one.
 - `paper-route`: the paper's test route (biro_core.route) with a target speed profile built
   from its speed limit, traffic lights, crossings, bump, U-turn and garage.
 - a CSV path: `t_s,speed_mps[,elevation_m]` (aliases: `time_s`, `speed_kmh`, and FASTSim's
@@ -16,7 +19,9 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +40,6 @@ from biro_core.route import (
 )
 
 KMH = 1.0 / 3.6
-WLTC1_FILE = "wltc_class1_t_s_v_kmh.csv"
 MAX_GAP_S = 10.0  # a CSV cycle with a larger time step is refused (a hole, not a sample step)
 MAX_SPEED_MPS = 100.0
 
@@ -68,18 +72,14 @@ class Cycle:
 
 
 def load_cycle(spec: str) -> Cycle:
-    """'paper-route' | 'ece15' | 'wltc1' | path to a CSV; BiroInputError when unusable."""
+    """A cycle name (see CYCLE_NAMES) or a path to a CSV; BiroInputError when unusable."""
     key = spec.strip().lower()
-    if key == "paper-route":
-        return paper_route_cycle()
-    if key == "ece15":
-        return ece15()
-    if key == "wltc1":
-        return wltc1()
+    if key in CYCLES:
+        return CYCLES[key]()
     path = Path(spec)
     if not path.exists():
         raise BiroInputError(
-            f"unknown cycle {spec!r}: expected paper-route, ece15, wltc1 or an existing CSV file"
+            f"unknown cycle {spec!r}: expected {', '.join(CYCLE_NAMES)} or an existing CSV file"
         )
     return read_cycle_csv(path)
 
@@ -138,43 +138,69 @@ def ece15(dt: float = 1.0) -> Cycle:
 
 
 # ---------------------------------------------------------------------------------------------
-# WLTC class 1 from the shared folder
-
-
-def project_root() -> Path:
-    """The folder holding pyproject.toml above this module, else the current directory."""
-    for parent in Path(__file__).resolve().parents:
-        if (parent / "pyproject.toml").is_file():
-            return parent
-    return Path.cwd()
+# regulatory tables shipped as package data
 
 
 def cycles_dirs() -> list[Path]:
-    """Where shared drive-cycle files are looked for, in order."""
-    dirs = []
+    """Folders searched before the package data: $BIRO_CYCLES when set."""
     env = os.environ.get("BIRO_CYCLES")
-    if env:
-        dirs.append(Path(env))
-    dirs.append(project_root().parent / "shared" / "data" / "drive_cycles")
-    return dirs
+    return [Path(env)] if env else []
 
 
-def find_cycle_file(name: str) -> Path:
-    places = cycles_dirs()
-    for d in places:
-        if (d / name).is_file():
-            return d / name
-    env = os.environ.get("BIRO_CYCLES")
-    where = [f"$BIRO_CYCLES ({env})" if env else "$BIRO_CYCLES (not set)"]
-    where += [str(p) for p in places[1 if env else 0 :]]
-    raise BiroInputError(f"{name} not found; looked in {' and '.join(where)}")
+def table_cycle(name: str, first_s: float = 0.0, last_s: float | None = None) -> Cycle:
+    """`<name>.csv` from $BIRO_CYCLES, else the shipped table, cut to [first_s, last_s]."""
+    file = f"{name}.csv"
+    override = next((d / file for d in cycles_dirs() if (d / file).is_file()), None)
+    if override is not None:
+        cyc = read_cycle_csv(override)
+    else:
+        res = resources.files("biro_core").joinpath("data", "cycles", file)
+        with resources.as_file(res) as path:
+            if not path.is_file():
+                raise BiroInputError(f"drive cycle table {file} is missing from the installed package ({path})")
+            cyc = read_cycle_csv(path)
+    cyc.name = name
+    if first_s or last_s is not None:
+        keep = (cyc.t_s >= first_s - 1e-9) & (cyc.t_s <= (math.inf if last_s is None else last_s) + 1e-9)
+        cyc = Cycle(name, cyc.t_s[keep] - first_s, cyc.speed_mps[keep], None, cyc.notes)
+    return cyc
 
 
 def wltc1() -> Cycle:
-    """WLTC class 1 (1611 s, max 64.4 km/h) from the shared drive_cycles folder."""
-    cyc = read_cycle_csv(find_cycle_file(WLTC1_FILE))
-    cyc.name = "wltc1"
+    """WLTC class 1 (1611 s, 11.43 km, max 64.4 km/h)."""
+    return table_cycle("wltc1")
+
+
+def eudc() -> Cycle:
+    """The extra-urban driving cycle (400 s, max 120 km/h), the last part of the NEDC."""
+    return table_cycle("eudc")
+
+
+def nedc() -> Cycle:
+    """NEDC: four ECE-15 (from their definition, the one source of ECE-15 here) and the EUDC."""
+    urban = ece15()
+    extra = eudc()
+    period = urban.duration_s
+    t = [urban.t_s] + [urban.t_s[1:] + k * period for k in range(1, 4)] + [extra.t_s[1:] + 4 * period]
+    v = [urban.speed_mps] + [urban.speed_mps[1:]] * 3 + [extra.speed_mps[1:]]
+    return Cycle("nedc", np.concatenate(t), np.concatenate(v), None, extra.notes)
+
+
+def wmtc() -> Cycle:
+    """WMTC parts 1-3 (1800 s, 28.9 km, max 125 km/h)."""
+    return table_cycle("wmtc")
+
+
+def wmtc1() -> Cycle:
+    """WMTC part 1 (600 s, 4.07 km, max 60 km/h): the whole cycle of class 1 L-category vehicles."""
+    cyc = table_cycle("wmtc", 0.0, 600.0)
+    cyc.name = "wmtc1"
     return cyc
+
+
+def udds() -> Cycle:
+    """UDDS / FTP-72 (1369 s, 11.99 km, max 91.2 km/h)."""
+    return table_cycle("udds")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -463,17 +489,38 @@ def paper_route_cycle(drv: PaperDriving = PAPER_DRIVING, step_m: float = 0.1) ->
     return Cycle("paper-route", ts, vs, paper_route(), notes)
 
 
+
+CYCLES: dict[str, Callable[[], Cycle]] = {
+    "paper-route": paper_route_cycle,
+    "ece15": ece15,
+    "eudc": eudc,
+    "nedc": nedc,
+    "wltc1": wltc1,
+    "wmtc": wmtc,
+    "wmtc1": wmtc1,
+    "udds": udds,
+}
+CYCLE_NAMES = tuple(CYCLES)
+
+
 __all__ = [
     "Cycle",
     "ECE15_OPERATIONS",
     "PAPER_DRIVING",
     "PaperDriving",
     "Route",
+    "CYCLES",
+    "CYCLE_NAMES",
     "ece15",
-    "find_cycle_file",
+    "eudc",
+    "nedc",
     "latlon_from_track",
     "load_cycle",
     "paper_route_cycle",
     "read_cycle_csv",
+    "table_cycle",
+    "udds",
     "wltc1",
+    "wmtc",
+    "wmtc1",
 ]

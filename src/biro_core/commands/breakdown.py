@@ -12,7 +12,8 @@ from biro_core.errors import BiroInputError
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--cycle", default="paper-route", help="paper-route | ece15 | wltc1 | CSV (default paper-route)"
+        "--cycle", default="paper-route", help="paper-route | ece15 | nedc | eudc | wltc1 | wmtc | wmtc1 | udds | CSV "
+        "(default paper-route)"
     )
     parser.add_argument(
         "--lossless", action="store_true", help="the paper's lossless model (Fig. 4, maximum recuperation)"
