@@ -55,7 +55,8 @@ def smooth_derivative(
     half = max(1, int(round(0.5 * window_s / max(dt_med, 1e-6))))
     if half < 2 and np.allclose(np.diff(t), dt_med, rtol=1e-3):
         return y.copy(), np.gradient(y, t)
-    # Savitzky-Golay-like local quadratic on irregular samples via cumulative moments
+    # regular sampling: Savitzky-Golay (a local polynomial of degree `order` over 2·half+1 samples);
+    # irregular sampling is resampled to the median step first (below)
     from scipy.signal import savgol_filter
 
     regular = np.allclose(np.diff(t), dt_med, rtol=1e-3, atol=1e-6)

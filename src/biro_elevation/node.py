@@ -22,6 +22,7 @@ from biro_bringup import diagnostics as diag
 from biro_bringup.noderunner import run_node
 from biro_bringup.params import declare
 from biro_core.errors import BiroInputError
+from biro_core.rostime import split_s, stamp_to_s
 
 # The estimation modules (filterpy pulls in scipy: seconds on a busy machine) are imported inside
 # the node, i.e. after run_node owns SIGINT/SIGTERM, so an early Ctrl-C still shuts down cleanly.
@@ -55,18 +56,6 @@ FUSION_PARAMS: dict[str, tuple[str, float, float]] = {
     "frozen_baro_s": ("identical pressure readings this long = frozen barometer, s", 0.1, 600.0),
     "track_margin_m": ("GNSS fix farther than wheel distance + this from the last = a jump, m", 1.0, 10000.0),
 }
-
-
-def stamp_s(stamp: Any) -> float:
-    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
-
-
-def stamp_msg(t: float) -> Any:
-    from builtin_interfaces.msg import Time
-
-    t = max(0.0, t) if math.isfinite(t) else 0.0
-    sec = int(math.floor(t))
-    return Time(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
 
 
 class ElevationNode(Node):
@@ -202,25 +191,25 @@ class ElevationNode(Node):
 
     def _on_motor(self, m: Any) -> None:
         self._seen()
-        self.core.on_motor(stamp_s(m.header.stamp), m.vehicle_speed_mps)
+        self.core.on_motor(stamp_to_s(m.header.stamp), m.vehicle_speed_mps)
 
     def _on_temperature(self, m: Any) -> None:
         self._seen()
-        self.core.on_temperature(stamp_s(m.header.stamp), m.temperature)
+        self.core.on_temperature(stamp_to_s(m.header.stamp), m.temperature)
 
     def _on_gnss(self, m: Any) -> None:
         self._seen()
-        self.core.on_gnss(stamp_s(m.header.stamp), m.pdop, m.ground_speed_mps)
+        self.core.on_gnss(stamp_to_s(m.header.stamp), m.pdop, m.ground_speed_mps)
 
     def _on_fix(self, m: Any) -> None:
         self._seen()
         self.core.on_fix(
-            stamp_s(m.header.stamp), m.latitude, m.longitude, m.altitude, has_fix=m.status.status > self.no_fix
+            stamp_to_s(m.header.stamp), m.latitude, m.longitude, m.altitude, has_fix=m.status.status > self.no_fix
         )
 
     def _on_pressure(self, m: Any) -> None:
         self._seen()
-        if self.core.on_pressure(stamp_s(m.header.stamp), m.fluid_pressure):
+        if self.core.on_pressure(stamp_to_s(m.header.stamp), m.fluid_pressure):
             self._publish()
 
     # ---- outputs -----------------------------------------------------------------------------------
@@ -236,7 +225,7 @@ class ElevationNode(Node):
             slope_std=float(e.slope_std),
             sources=int(e.sources) & 0xFF,
         )
-        msg.header.stamp = stamp_msg(e.t)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_s(e.t)
         msg.header.frame_id = self.p["frame_id"]
         self.pub.publish(msg)
         self.published += 1

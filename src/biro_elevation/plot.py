@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biro_core import plots
 from biro_elevation.fusion import ElevationResult
 
 
@@ -23,13 +24,12 @@ def plot_profiles(
     The barometer is drawn with its *mean* fused offset removed (it measures differences only),
     so like the paper's BME280 curve it may sit a few metres off while keeping the shape.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     d = np.asarray(res.distance_m) / 1000.0
-    fig, (ax, bx) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, height_ratios=[3, 2])
+    # a Figure with its own Agg canvas (biro_core.plots), never pyplot: no process-wide backend or figure list
+    fig, (ax, bx) = plots.new_figure(10.0, 7.0, rows=2)
+    bx.sharex(ax)
+    ax.tick_params(labelbottom=False)
+    fig.subplots_adjust(hspace=0.08)
     m = res.measurements
     if "gnss" in m:
         raw = np.asarray(m.get("gnss_all", m["gnss"]), float)
@@ -68,9 +68,7 @@ def plot_profiles(
     bx.set_xlabel("distance travelled (km)")
     bx.grid(alpha=0.3)
     bx.legend(fontsize=8, loc="best")
-    fig.tight_layout()
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    out.write_bytes(plots.png_bytes(fig))
     return out
