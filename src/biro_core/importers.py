@@ -11,7 +11,9 @@ Conversions to the contract's SI units and signs:
   already positive when discharging.
 
 Rows with unparsable or impossible values are reported (file line, column, value, reason) in
-`Telemetry.issues` and skipped; splices (speed steps above 10 m/s²) are reported and kept.
+`Telemetry.issues` and skipped; splices (speed steps above 10 m/s²) and gaps in the time axis are
+reported, kept, and written to the metadata (`splices_t_s`, `gaps_t_s`, `fills_t_s`: biro_core.seams) so the
+report can mark them and keep them out of its worst stretches.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from biro_core.errors import BiroInputError
+from biro_core.seams import FILLS_KEY, GAPS_KEY, SPLICES_KEY, find_fills, find_gaps
 from biro_core.telemetry import (
     KNOWN,
     LIMITS,
@@ -309,6 +312,7 @@ def build_telemetry(
     tel.meta["import_dropped_rows"] = str(len({i.line for i in tel.issues if not i.reason.endswith(KEPT)}))
     tel.meta["import_emptied_cells"] = str(emptied)
     notes.extend(_splices(tel))
+    notes.extend(_gaps(tel))
     dt = np.diff(tel.column("t_s"))
     if dt.size and float(np.median(dt)) > 1.0:
         notes.append(
@@ -343,9 +347,26 @@ def _splices(tel: Telemetry) -> list[str]:
     k = np.flatnonzero((dt > 0) & (np.abs(acc) > SPLICE_ACCEL_MPS2))
     if k.size == 0:
         return []
-    tel.meta["splices_t_s"] = ",".join(f"{t[i + 1]:.1f}" for i in k)
+    tel.meta[SPLICES_KEY] = ",".join(f"{t[i + 1]:.1f}" for i in k)
     parts = [f"t={t[i + 1]:.1f} s ({v[i] * 3.6:.1f} -> {v[i + 1] * 3.6:.1f} km/h, {acc[i]:+.0f} m/s²)" for i in k]
     return [f"{len(k)} splice(s) (speed steps above {SPLICE_ACCEL_MPS2:g} m/s², kept): " + "; ".join(parts)]
+
+
+def _gaps(tel: Telemetry) -> list[str]:
+    """Report holes in t_s (a stopped logger, rows dropped above) and stretches filled by linear
+    interpolation (biro_core.seams); kept as is. `gaps_t_s` and `fills_t_s` list them as start-end
+    pairs for a reader of the CSV; the diagnosis finds them again from the ride itself."""
+    out = []
+    for key, found, what in (
+        (GAPS_KEY, find_gaps(tel.column("t_s")), "gap(s) in t_s"),
+        (FILLS_KEY, find_fills(tel.columns), "stretch(es) filled in on straight lines"),
+    ):
+        if not found:
+            continue
+        tel.meta[key] = ",".join(f"{g.t_start_s:.1f}-{g.t_end_s:.1f}" for g in found)
+        shown = "; ".join(str(g) for g in found[:5]) + (f"; ... ({len(found) - 5} more)" if len(found) > 5 else "")
+        out.append(f"{len(found)} {what} (kept; the report marks them): {shown}")
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

@@ -25,6 +25,8 @@ from biro_core import plots
 from biro_core.effects import effect_class
 from biro_core.errors import BiroInputError
 from biro_core.numerics import cumulative_trapezoid
+from biro_core.residuals import terminal_power
+from biro_core.seams import MARGIN_S, Seam, ride_seams
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:24px auto;max-width:1100px;
@@ -63,6 +65,7 @@ def render_report(d: Any) -> str:
     model_p = np.asarray(d.modeled_power, dtype=float)
     resid = meas - model_p
     src = getattr(ride.telemetry, "source", "") or "ride"
+    seams = _seams(d)
     parts: list[str] = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
         f"<title>biro diagnosis: {_e(Path(str(src)).name)}</title><style>{CSS}</style></head><body>",
@@ -73,21 +76,22 @@ def render_report(d: Any) -> str:
         "<h2 id='power'>Battery power and energy</h2>",
         "<p>Measured (V·I at the pack terminals) against modeled battery power, and the energy both "
         "add up to over the ride.</p>",
+        _seams_note(seams),
         _img(
-            _fig_power(tr, meas, model_p, None, zoom=worst_window(d)),
+            _fig_power(tr, meas, model_p, None, zoom=worst_window(d), seams=seams),
             "measured and modeled battery power and cumulative energy",
         ),
         "<h2 id='residual'>Where the model is off</h2>",
         "<p>Residual = measured − modeled battery power (positive: the car drew more than the model "
         "says). Over time and distance, then against each input with the mean per bin.</p>",
-        _img(_fig_residual_time(tr, ride.distance, resid), "residual over time and distance"),
+        _img(_fig_residual_time(tr, ride.distance, resid, seams), "residual over time and distance"),
     ]
     img, skipped = _fig_residual_inputs(d, resid)
     if img:
         parts.append(_img(img, "residual against speed, acceleration, slope, SOC, temperature, heading"))
     if skipped:
         parts.append("<p class='muted'>Not plotted: " + "; ".join(_e(s) for s in skipped) + ".</p>")
-    parts.append(_worst_table(d.failures))
+    parts.append(_worst_table(d.failures, bool(seams)))
     parts += _energy_by_effect(d)
     parts += _candidates(d, tr, meas, model_p)
     if d.added:
@@ -136,7 +140,64 @@ def _verdict(d: Any) -> str:
     )
 
 
-def _worst_table(failures: dict) -> str:
+def _seams(d: Any) -> list[Seam]:
+    """The ride's splices and gaps (biro_core.seams), in seconds from the start of the record."""
+    t = np.asarray(d.ride.inputs.t_s, dtype=float)
+    if t.size == 0:
+        return []
+    t0 = float(t[0])
+    tel = d.ride.telemetry
+    found = ride_seams(t, getattr(tel, "meta", {}) or {}, getattr(tel, "columns", None))
+    return [Seam(s.kind, s.t_start_s - t0, s.t_end_s - t0) for s in found]
+
+
+def _seams_note(seams: list[Seam]) -> str:
+    """What the marks on the time plots are: where the record is not one continuous recording."""
+    if not seams:
+        return ""
+    splices = [s for s in seams if s.kind == "splice"]
+    gaps = [s for s in seams if s.kind == "gap"]
+    fills = [s for s in seams if s.kind == "fill"]
+    said = []
+    if splices:
+        said.append(
+            f"{len(splices)} splice(s), where the importer found recordings joined (a speed step no car makes), "
+            "at " + ", ".join(f"{s.t_start_s:.1f} s" for s in splices[:20]) + " (red dashed lines)"
+        )
+    if gaps:
+        said.append(
+            f"{len(gaps)} gap(s) in the time axis, "
+            + ", ".join(f"{s.t_start_s:.1f}–{s.t_end_s:.1f} s" for s in gaps[:20])
+            + " (grey bands)"
+        )
+    if fills:
+        said.append(
+            f"{len(fills)} stretch(es) where speed, voltage and current lie on straight lines, filled in by "
+            "interpolation rather than measured, "
+            + ", ".join(f"{s.t_start_s:.1f}–{s.t_end_s:.1f} s" for s in fills[:20])
+            + " (purple bands)"
+        )
+    return (
+        "<p class='muted' id='seams'>This record is not one continuous recording: " + _e("; ".join(said)) + ". "
+        "Across them the acceleration, slope and energy are derived over a jump, so the residual there says "
+        f"nothing about the model: the worst stretches leave out every window within {MARGIN_S:g} s of one.</p>"
+    )
+
+
+def _mark_seams(ax: Any, seams: list[Seam], scale: float = 1.0, label: bool = False) -> None:
+    """Splices as red dashed lines, gaps as grey bands, fills as purple bands; time axis in s / `scale`."""
+    said: set[str] = set()
+    for s in seams:
+        text = s.kind if label and s.kind not in said else None
+        said.add(s.kind)
+        if s.kind == "splice":
+            ax.axvline(s.t_start_s / scale, color="#d62728", lw=1.0, ls="--", label=text, zorder=4)
+        else:
+            color = "#999999" if s.kind == "gap" else "#9467bd"
+            ax.axvspan(s.t_start_s / scale, s.t_end_s / scale, color=color, alpha=0.3, lw=0, label=text)
+
+
+def _worst_table(failures: dict, seams: bool = False) -> str:
     worst = (failures or {}).get("worst_stretches") or []
     if not worst:
         return ""
@@ -148,6 +209,7 @@ def _worst_table(failures: dict) -> str:
     return (
         "<h3>Worst 30 s stretches</h3><table id='worst'><tr><th>time from the start of the record</th>"
         f"<th>mean residual</th></tr>{rows}</table>"
+        + (f"<p class='muted'>Windows within {MARGIN_S:g} s of a splice, gap or fill are not ranked.</p>" * seams)
     )
 
 
@@ -240,8 +302,6 @@ def _candidates(d: Any, tr: np.ndarray, meas: np.ndarray, model_p: np.ndarray) -
     out.append(f"<table id='candidates'>{head}{''.join(rows)}</table>")
     top = d.candidates[0]
     if top.judged and top.params is not None:
-        from biro_core.diagnose import terminal_power
-
         with_top = terminal_power(d.model.with_effect(top.effect, top.params), d.ride.inputs)
         label = f"with {top.effect} {_params(top.effect, top.params)}"
         verdict = "significant" if top.significant else "not significant: shown for comparison only"
@@ -254,7 +314,7 @@ def _candidates(d: Any, tr: np.ndarray, meas: np.ndarray, model_p: np.ndarray) -
         )
         out.append(
             _img(
-                _fig_power(tr, meas, model_p, (with_top, label), zoom=worst_window(d)),
+                _fig_power(tr, meas, model_p, (with_top, label), zoom=worst_window(d), seams=_seams(d)),
                 f"modeled power with {top.effect}",
             )
         )
@@ -282,6 +342,7 @@ def _before_after(d: Any, tr: np.ndarray, meas: np.ndarray) -> list[str]:
                 (np.asarray(d.modeled_power), f"after --add {names}"),
                 base_label="before (model without the added effects)",
                 zoom=worst_window(d),
+                seams=_seams(d),
             ),
             "power and cumulative energy before and after",
         ),
@@ -319,6 +380,7 @@ def _fig_power(
     extra: tuple[np.ndarray, str] | None,
     base_label: str = "modeled",
     zoom: tuple[float, float] | None = None,
+    seams: list[Seam] | None = None,
 ) -> bytes:
     """Power over time (bin means), a full-resolution zoom on `zoom` (s from the start; the worst
     stretch), and cumulative energy (measured, modeled, optionally a third series)."""
@@ -354,6 +416,12 @@ def _fig_power(
         axes[1].set_title(f"zoom on the worst stretch (shaded above): {zoom[0]:.0f}–{zoom[1]:.0f} s, every sample")
         axes[1].set_ylabel("battery power, kW")
         axes[1].set_xlabel("time, s")
+    if seams:
+        _mark_seams(ax1, seams, 60.0, label=True)
+        _mark_seams(ax2, seams, 60.0)
+        if zoom is not None:
+            _mark_seams(axes[1], [s for s in seams if s.t_end_s >= zoom[0] and s.t_start_s <= zoom[1]])
+        ax1.legend(fontsize=8, loc="upper right", framealpha=0.85)
     ax2.set_ylabel("energy, Wh")
     ax2.set_xlabel("time, min")
     ax2.legend(fontsize=8, loc="upper left", framealpha=0.85)
@@ -380,7 +448,9 @@ def _power_scale(values: np.ndarray) -> tuple[float, str]:
     return (1000.0, "kW") if big >= 2000.0 else (1.0, "W")
 
 
-def _fig_residual_time(tr: np.ndarray, distance: np.ndarray, resid: np.ndarray) -> bytes:
+def _fig_residual_time(
+    tr: np.ndarray, distance: np.ndarray, resid: np.ndarray, seams: list[Seam] | None = None
+) -> bytes:
     fig, (ax1, ax2) = plots.new_figure(11.0, 3.2, 1, 2)
     scale, unit = _power_scale(resid)
     for ax, x, xlabel in ((ax1, tr / 60.0, "time, min"), (ax2, (distance - distance[0]) / 1000.0, "distance, km")):
@@ -391,6 +461,11 @@ def _fig_residual_time(tr: np.ndarray, distance: np.ndarray, resid: np.ndarray) 
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f"residual, {unit}")
         ax.grid(alpha=0.3)
+    if seams:
+        _mark_seams(ax1, seams, 60.0, label=True)
+        d_km = (distance - distance[0]) / 1000.0
+        _mark_seams(ax2, [Seam(s.kind, *np.interp([s.t_start_s, s.t_end_s], tr, d_km)) for s in seams])
+        ax1.legend(fontsize=8, loc="upper right", framealpha=0.85)
     ax1.set_title("residual over time")
     ax2.set_title("residual over distance")
     return plots.png_bytes(fig)
