@@ -1,6 +1,7 @@
 """`make demo`: the whole graph on the bundled sample ride, no car needed, then a short summary.
 
-Runs `biro launch --replay bags/sample_ride.log.gz --rate R --record out/demo/run_*`, then reads
+Runs `biro launch --replay bags/sample_ride.log.gz --rate R --record out/demo/run_*` (the dynamics
+node's state kept in that run folder, never another run's), then reads
 the recorded bag: distance, battery energy measured vs modeled, SOC and energy by effect from
 the /biro/energy messages of the dynamics node (falling back to /biro/motor and /biro/battery
 when no /biro/energy was recorded, and saying so).
@@ -84,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"[demo] replaying {log} through the graph at {args.rate:g}x, recording under {run_dir}", flush=True)
         t0 = time.monotonic()
-        code = launch(replay=log, rate=args.rate, record=run_dir)
+        code = launch(replay=log, rate=args.rate, record=run_dir, state_dir=run_dir)  # this run's state only
         took = time.monotonic() - t0
         bags = sorted(p for p in run_dir.glob("ride_*") if (p / "metadata.yaml").is_file())
         if code != 0 or not bags:

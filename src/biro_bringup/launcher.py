@@ -11,6 +11,14 @@ Shutdown: SIGINT to every child, SIGTERM to those still alive after `sigint_time
 after `sigterm_timeout_s`. With --replay, the source (CAN bridge in log mode, or the bag player)
 exits 0 at the end; the others get `drain_s` to flush, then are stopped the same way, so the
 recorder closes its bag.
+
+Files: the launcher's own temporary folder (`biro-launch-*`: the --params override, the logs of a
+run without --record) is removed when it exits, also after SIGINT/SIGTERM. A node that keeps
+state across restarts names its parameter in the graph (`run_state: state_file`): live, the
+node's own file applies (on the car /var/lib/biro, see dynamics.yaml); in a replay the launcher
+points it to a file of this run (`<record>/run_state_<UTC time>/<node>_state.json`, or the
+temporary folder without --record), so a replay never reads the car's or another run's state,
+unless the --params file names that parameter for the node itself.
 """
 
 from __future__ import annotations
@@ -18,13 +26,14 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +60,7 @@ class NodeSpec:
     required: bool = True
     role: str = ""
     ready: str = "started"  # replay waits for: "started" (in the ROS graph) or "subscribed" (has subscriptions)
+    run_state: str = ""  # parameter naming the node's state file; a replay sets it to a file of its own run
 
     def command(self, python: str = sys.executable) -> list[str]:
         cmd = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
@@ -139,7 +149,8 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         where = f"{path}: nodes[{i}]"
         if not isinstance(raw, dict):
             raise BiroInputError(f"{where}: must be a mapping with name and module")
-        bad = set(raw) - {"name", "module", "params", "remaps", "required", "role", "parameters", "ready"}
+        bad = set(raw) - {"name", "module", "params", "remaps", "required", "role", "parameters", "ready",
+                          "run_state"}
         if bad:
             raise BiroInputError(f"{where}: unknown key(s) {sorted(bad)}")
         name, module = raw.get("name"), raw.get("module")
@@ -170,9 +181,12 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         overrides = raw.get("parameters") or {}
         if not isinstance(overrides, dict):
             raise BiroInputError(f"{where}: 'parameters' must be a mapping")
+        run_state = raw.get("run_state", "") or ""
+        if not isinstance(run_state, str) or run_state and not run_state.isidentifier():
+            raise BiroInputError(f"{where}: 'run_state' must be a parameter name, got {run_state!r}")
         nodes.append(NodeSpec(name=name, module=module, params=files, remaps={str(k): str(v) for k, v in
                               remaps.items()}, overrides=dict(overrides), required=bool(raw.get("required", True)),
-                              role=role, ready=ready))
+                              role=role, ready=ready, run_state=run_state))
     return GraphConfig(
         nodes=nodes, discovery_range=rng, static_peers=[str(p) for p in peers], domain_id=domain,
         max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
@@ -214,6 +228,18 @@ def split_params_file(path: str | Path, workdir: Path) -> tuple[Path | None, dic
     return out, launch
 
 
+def _explicit_params(params_file: Path | None, node: str) -> set[str]:
+    """Parameters that a --params file (as split_params_file wrote it) sets for `node` or `/**`."""
+    if params_file is None:
+        return set()
+    data = yaml.safe_load(params_file.read_text()) or {}
+    names: set[str] = set()
+    for key, value in data.items():
+        if str(key).lstrip("/") in (node, "**"):
+            names |= set((value or {}).get("ros__parameters") or {})
+    return names
+
+
 def is_bag(path: Path) -> bool:
     """A rosbag2 bag: a folder with metadata.yaml or .mcap files, or a single .mcap file."""
     if path.is_dir():
@@ -235,10 +261,12 @@ def plan(
     rate: float = 1.0,
     record: str | Path | None = None,
     params_override: Path | None = None,
+    state_dir: Path | None = None,
     available: Callable[[str], bool] = module_available,
     warn: Callable[[str], None] = print,
 ) -> list[NodeSpec]:
-    """The processes to start for this command line (pure apart from `available`)."""
+    """The processes to start for this command line (pure apart from `available`). In a replay,
+    every node's `run_state` parameter points into `state_dir` (when given)."""
     if not rate > 0 or rate != rate:
         raise BiroInputError(f"--rate must be > 0, got {rate}")
     mode = "live"
@@ -250,8 +278,7 @@ def plan(
         mode = "bag" if is_bag(replay_path) else "log"
     out: list[NodeSpec] = []
     for spec in config.nodes:
-        s = NodeSpec(name=spec.name, module=spec.module, params=list(spec.params), remaps=dict(spec.remaps),
-                     overrides=dict(spec.overrides), required=spec.required, role=spec.role, ready=spec.ready)
+        s = replace(spec, params=list(spec.params), remaps=dict(spec.remaps), overrides=dict(spec.overrides))
         if params_override is not None:
             s.params.append(params_override)
         if s.role == "recorder":
@@ -274,6 +301,8 @@ def plan(
             # Replay: everyone but the source runs on the ride's clock (/clock from the bridge's
             # bus time or the player's bag time), so their timers tick in ride time at any --rate.
             s.overrides["use_sim_time"] = s.role not in ("can_source", "bag_source")
+            if s.run_state and state_dir is not None:
+                s.overrides[s.run_state] = str(Path(state_dir).resolve() / f"{s.name}_state.json")
         if not available(s.module):
             if s.role in ("can_source", "bag_source") and mode != "live":
                 raise BiroInputError(f"node {s.name}: module {s.module} is not installed; cannot replay {replay}")
@@ -569,47 +598,66 @@ def launch(
     record: str | Path | None = None,
     diagnostics: bool = True,
     out: Callable[[str], None] | None = None,
+    state_dir: str | Path | None = None,
 ) -> int:
-    """Run the graph until SIGINT/SIGTERM or the end of the replay; return the exit code."""
+    """Run the graph until SIGINT/SIGTERM or the end of the replay; return the exit code.
+
+    `state_dir`: where a replay's nodes keep their state (default: a new `run_state_<UTC time>`
+    folder under `record`, else the temporary folder, removed at exit)."""
     workdir = Path(tempfile.mkdtemp(prefix="biro-launch-"))
-    override_file, override = (None, {})
-    if params is not None:
-        override_file, override = split_params_file(params, workdir)
-    config = load_graph(graph, override)
-    specs = plan(config, replay=replay, rate=rate, record=record, params_override=override_file,
-                 warn=out or (lambda t: print(t, flush=True)))
-    log_dir = Path(os.environ["ROS_LOG_DIR"]) if os.environ.get("ROS_LOG_DIR") else (
-        Path(record) / "log" if record else workdir / "log")
-    log_dir.mkdir(parents=True, exist_ok=True)
-    env = child_environment(config, log_dir)
-    # The launcher's own rclpy (for /diagnostics) uses the same network settings as the nodes.
-    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
-        os.environ[key] = env[key]
-    if config.static_peers:
-        os.environ["ROS_STATIC_PEERS"] = env["ROS_STATIC_PEERS"]
-    diag = None
-    if diagnostics:
-        try:
-            diag = LaunchDiagnostics()
-        except Exception as exc:  # rclpy missing or broken: supervise anyway
-            print(f"[biro launch] no /diagnostics from the launcher: {exc}", file=sys.stderr)
-    sup = Supervisor(config, specs, env, out=out, diagnostics=diag)
+    sup: Supervisor | None = None
 
     def _on_signal(signum: int, _frame: Any) -> None:
+        if sup is None:  # before the graph runs: unwind, the finally below removes the temporary folder
+            raise KeyboardInterrupt
         if not sup.stop_requested:
             sup.report(f"received {signal.Signals(signum).name}: shutting down")
         sup.stop_requested = True
 
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    diag = None
     try:
+        override_file, override = (None, {})
+        if params is not None:
+            override_file, override = split_params_file(params, workdir)
+        config = load_graph(graph, override)
+        if state_dir is None and replay is not None:
+            state_dir = (Path(record) / time.strftime("run_state_%Y%m%dT%H%M%S", time.gmtime())) if record \
+                else workdir
+        specs = plan(config, replay=replay, rate=rate, record=record, params_override=override_file,
+                     state_dir=state_dir, warn=out or (lambda t: print(t, flush=True)))
+        for spec in specs:  # a state file the user's --params names explicitly is kept
+            if spec.run_state and spec.run_state in _explicit_params(override_file, spec.name):
+                spec.overrides.pop(spec.run_state, None)
+        if state_dir is not None and any(s.run_state and s.run_state in s.overrides for s in specs):
+            Path(state_dir).mkdir(parents=True, exist_ok=True)
+        log_dir = Path(os.environ["ROS_LOG_DIR"]) if os.environ.get("ROS_LOG_DIR") else (
+            Path(record) / "log" if record else workdir / "log")
+        log_dir.mkdir(parents=True, exist_ok=True)
+        env = child_environment(config, log_dir)
+        # The launcher's own rclpy (for /diagnostics) uses the same network settings as the nodes.
+        for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
+            os.environ[key] = env[key]
+        if config.static_peers:
+            os.environ["ROS_STATIC_PEERS"] = env["ROS_STATIC_PEERS"]
+        if diagnostics:
+            try:
+                diag = LaunchDiagnostics()
+            except Exception as exc:  # rclpy missing or broken: supervise anyway
+                print(f"[biro launch] no /diagnostics from the launcher: {exc}", file=sys.stderr)
+        sup = Supervisor(config, specs, env, out=out, diagnostics=diag)
         mode = "live" if replay is None else f"replaying {replay} at {rate:g}x"
         sup.report(f"{mode}; DDS discovery {config.discovery_range}, domain {env['ROS_DOMAIN_ID']}, "
                    f"logs in {log_dir}")
         return sup.run()
+    except KeyboardInterrupt:
+        return 130  # interrupted before the graph ran (128 + SIGINT)
     finally:
-        sup.stop_requested = True
-        sup.shutdown()
+        if sup is not None:
+            sup.stop_requested = True
+            sup.shutdown()
         for s, h in previous.items():
             signal.signal(s, h)
         if diag is not None:
             diag.close()
+        shutil.rmtree(workdir, ignore_errors=True)

@@ -93,6 +93,39 @@ def test_bag_replay_uses_player_and_sim_time(tmp_path: Path) -> None:
     assert by["dynamics"].overrides["use_sim_time"] is True
 
 
+def test_replay_state_is_the_runs_own_and_live_state_the_cars(tmp_path: Path) -> None:
+    log = tmp_path / "ride.log"
+    log.write_text("(0.0) can0 100#00\n")
+    cfg = load_graph()
+    assert {n.name: n.run_state for n in cfg.nodes}["dynamics"] == "state_file"
+    live = {s.name: s for s in plan(cfg, state_dir=tmp_path / "st", available=lambda m: True, warn=lambda t: None)}
+    assert "state_file" not in live["dynamics"].overrides  # live: dynamics.yaml's persistent path
+    dyn_yaml = yaml.safe_load((Path(cfg.source).parent / "dynamics.yaml").read_text())
+    assert dyn_yaml["dynamics"]["ros__parameters"]["state_file"] == "/var/lib/biro/dynamics_state.json"
+    for replay in (log, tmp_path):  # a candump log and (below) a bag
+        if replay == tmp_path:
+            (tmp_path / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+        by = {s.name: s for s in plan(cfg, replay=replay, state_dir=tmp_path / "st", available=lambda m: True,
+                                      warn=lambda t: None)}
+        assert by["dynamics"].overrides["state_file"] == str((tmp_path / "st" / "dynamics_state.json").resolve())
+        assert all("state_file" not in s.overrides for n, s in by.items() if n != "dynamics")
+    g = _graph(tmp_path, [{"name": "a", "module": TEST_NODE, "run_state": "not a name"}])
+    with pytest.raises(BiroInputError, match="run_state"):
+        load_graph(g)
+
+
+def test_a_state_file_named_in_params_is_kept(tmp_path: Path) -> None:
+    from biro_bringup.launcher import _explicit_params, split_params_file
+
+    f = tmp_path / "p.yaml"
+    f.write_text("dynamics:\n  ros__parameters:\n    state_file: /x/s.json\n/**:\n  ros__parameters:\n"
+                 "    use_sim_time: false\nelevation:\n  ros__parameters:\n    queue_depth: 3\n")
+    ros_file, _ = split_params_file(f, tmp_path)
+    assert _explicit_params(ros_file, "dynamics") == {"state_file", "use_sim_time"}
+    assert _explicit_params(ros_file, "recorder") == {"use_sim_time"}
+    assert _explicit_params(None, "dynamics") == set()
+
+
 def test_missing_modules_are_skipped_but_not_the_replay_source(tmp_path: Path) -> None:
     warnings: list[str] = []
     specs = plan(load_graph(), available=lambda m: m != "biro_dynamics.node", warn=warnings.append)
@@ -313,3 +346,53 @@ def test_cli_bad_input_exit_2(tmp_path: Path) -> None:
                            timeout=60)
         assert r.returncode == 2, (args, r.stderr)
         assert "Traceback" not in r.stderr and r.stderr.strip()
+
+
+def _launch_in(tmpdir: Path, args: list[str]) -> subprocess.Popen:
+    """`biro launch` with its temporary directory redirected to `tmpdir` (TMPDIR), to watch it."""
+    tmpdir.mkdir(parents=True, exist_ok=True)
+    return subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env={**os.environ, "TMPDIR": str(tmpdir)})
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_temporary_folder_is_removed_after_sigint(tmp_path: Path) -> None:
+    marker, tmpdir = tmp_path / "m", tmp_path / "tmp"
+    g = _graph(tmp_path, [_talker("a", marker)], shutdown={"sigint_timeout_s": 2.0, "sigterm_timeout_s": 2.0})
+    params = tmp_path / "p.yaml"
+    params.write_text("a:\n  ros__parameters:\n    rate_hz: 5.0\n")  # written into the temporary folder
+    p = _launch_in(tmpdir, ["--graph", str(g), "--params", str(params)])
+    try:
+        _wait_for(lambda: _pids(marker, "a"), 30, "the node")
+        work = list(tmpdir.glob("biro-launch-*"))
+        assert len(work) == 1 and (work[0] / "params-override.yaml").is_file()  # it exists while running
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=15)
+        assert time.monotonic() - t0 < 2.0 + 2.0 + 3.0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, out
+    assert not list(tmpdir.glob("biro-launch-*")), out
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_temporary_folder_is_removed_at_the_end_of_a_replay_and_on_bad_input(tmp_path: Path) -> None:
+    marker, tmpdir = tmp_path / "m", tmp_path / "tmp"
+    log = tmp_path / "ride.log"
+    log.write_text("(0.000000) can0 100#00\n")
+    g = _graph(tmp_path, [_talker("source", marker, role="can_source", exit_after_s=1.0, exit_code=0),
+                          _talker("other", marker)])
+    p = _launch_in(tmpdir, ["--graph", str(g), "--replay", str(log), "--record", str(tmp_path / "rec")])
+    out, _ = p.communicate(timeout=40)
+    assert p.returncode == 0, out
+    assert not list(tmpdir.glob("biro-launch-*")), out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("nodes: [")
+    p = _launch_in(tmpdir, ["--graph", str(g), "--params", str(bad)])
+    out, _ = p.communicate(timeout=40)
+    assert p.returncode == 2, out
+    assert not list(tmpdir.glob("biro-launch-*")), out

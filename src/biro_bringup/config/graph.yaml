@@ -2,6 +2,8 @@
 #   python -m MODULE --ros-args --params-file PARAMS [--params-file --params] -r __node:=NAME -r FROM:=TO
 # Relative paths are relative to this file. A node whose module is not installed is skipped with
 # a warning (the graph is built by several people in parallel).
+# `run_state: PARAM` names a node's state-file parameter: live, the node's file applies; in a
+# replay the launcher sets PARAM to a file of that run, so no replay reads another run's state.
 ros:
   # DDS discovery stays on this machine by default: a carsharing car is online. Widen on purpose
   # only (e.g. SUBNET to watch the car from a laptop on the same network), see docs/ros.md.
@@ -41,6 +43,7 @@ nodes:
     module: biro_dynamics.node
     params: dynamics.yaml
     ready: subscribed                 # replay starts once its subscriptions exist
+    run_state: state_file             # replay: this run's own file (<record>/run_state_*/), never the car's
     required: true
   - name: recorder
     module: biro_bringup.recorder
