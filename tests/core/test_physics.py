@@ -179,3 +179,45 @@ def test_every_effect_has_documented_bounded_parameters():
         for p in cls.params:
             assert p.lower <= p.default <= p.upper, (name, p.name)
             assert p.unit and p.doc
+
+
+# --- the Model against the contract written again (tests/reference_physics.py) ------------------------
+
+
+@pytest.mark.parametrize(
+    ("effects", "hidden", "kw"),
+    [
+        ({}, {}, {}),
+        ({"aux_load": {"power_w": 150.0}}, {"aux_w": 150.0}, {}),
+        ({"extra_mass": {"mass_kg": 90.0}}, {"extra_kg": 90.0}, {}),
+        ({"wind": {"speed_mps": 4.0, "from_deg": 60.0}}, {"wind_mps": 4.0, "wind_from_deg": 60.0}, {"heading": True}),
+        ({"wind": {"speed_mps": 3.0}}, {"wind_mps": 3.0}, {}),
+        ({"cold_road_load": {"per_kelvin": 0.01}}, {"cold_per_k": 0.01, "ambient_c": 2.0}, {"temp_c": 2.0}),
+        ({}, {}, {"soc0": 0.95, "crew": 160.0}),  # SOC ≥ 85 % throughout: no regen; a heavier crew
+    ],
+    ids=["default", "aux_load", "extra_mass", "wind", "headwind", "cold_road_load", "full-battery"],
+)
+def test_model_equals_the_reference_physics_on_a_hilly_ride(effects, hidden, kw):
+    """`Model.evaluate` on an analytic hilly ride (stops, friction braking beyond 400 N of regen, 42 m
+    climb) gives the reference car's wheel force and terminal power to 1e-9, current and voltage to
+    1e-5 relative (the Model settles SOC and V_oc in two passes, the reference per sample)."""
+    import reference_physics as rp
+
+    t, v, a, _z, s = rp.drive(300.0)
+    psi = rp.loop_heading(t, v) if kw.get("heading") else None
+    soc0, crew = kw.get("soc0", 0.8), kw.get("crew", 80.0)
+    ref = rp.run(t, v, a, s, crew_kg=crew, soc0=soc0, h=rp.Hidden(**hidden), heading=psi)
+    model = Model()
+    for name, values in effects.items():
+        model = model.with_effect(name, values)
+    temp = None if "temp_c" not in kw else np.full(t.size, kw["temp_c"] + 273.15)
+    ev = model.evaluate(ride(t, v, a, s, soc0=soc0, crew_mass_kg=crew, heading=psi, ambient_temp_k=temp))
+    scale = np.max(np.abs(ref.terminal_w))
+    assert np.max(np.abs(ev.point.wheel_force - ref.wheel_force)) < 1e-9 * np.max(np.abs(ref.wheel_force))
+    assert np.max(np.abs(ev.battery_power - ref.terminal_w)) < 1e-9 * scale
+    assert np.max(np.abs(ev.current - ref.current_a)) < 1e-5 * np.max(np.abs(ref.current_a))
+    assert np.max(np.abs(ev.voltage - ref.voltage_v)) < 1e-5 * 50.0
+    assert np.max(np.abs(ev.soc - ref.soc)) < 1e-7
+    assert ev.battery_energy_j == pytest.approx(ref.energy_j, rel=1e-9)
+    braking = ref.wheel_force < -400.0
+    assert braking.any() and (ref.soc[braking] < 0.85).all() == (soc0 < 0.85)  # the ride exercises what it says

@@ -40,6 +40,60 @@ def independent_energy_j(csv_path, crew=80.0, aux_w=0.0):
     return float(np.sum(p * dt)), float(t[-1] - t[0])
 
 
+def reference_energy_j(csv_path, hidden=None, grade_sign: float = 1.0):
+    """tests/reference_physics.py on the CSV's own speed and elevation (the contract written again).
+
+    Acceleration: the centred difference of the logged speed (the virtual car steps at 0.1 s); slope:
+    rise over run of the logged elevation over ±10 m of road (0.01 m steps in the CSV are too coarse
+    for one 0.1 s step); SOC from the CSV's first sample, then by eq. 7 in the reference."""
+    import reference_physics as rp
+
+    tel = read_telemetry(csv_path)
+    t, v, z = tel.columns["t_s"], tel.columns["speed_mps"], tel.columns["elevation_m"]
+    a = np.gradient(v, t)
+    d = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    du, first = np.unique(d, return_index=True)
+    zu = z[first]
+    slope_u = (np.interp(du + 10.0, du, zu) - np.interp(du - 10.0, du, zu)) / (
+        np.minimum(du + 10.0, du[-1]) - np.maximum(du - 10.0, du[0]))
+    slope = grade_sign * np.interp(d, du, slope_u)
+    ride = rp.run(t, v, a, slope, soc0=tel.columns["soc_pct"][0] / 100.0, h=hidden)
+    return ride.energy_j
+
+
+def one_way_hilly_cycle(path):
+    """A cycle CSV (contract §4: t_s, speed_mps, elevation_m) over a one-way hilly road: 2.2 km, 42 m
+    net climb on rolling hills, three stops (the reference rides' profile, at 1 Hz)."""
+    import reference_physics as rp
+
+    t, v, _a, z, _s = rp.drive(300.0, dt=1.0)
+    path.write_text("t_s,speed_mps,elevation_m\n" + "\n".join(f"{a:.1f},{b:.4f},{c:.3f}" for a, b, c in zip(t, v, z)))
+    return path
+
+
+def test_one_way_hilly_ride_energy_matches_independent_physics(tmp_path):
+    """On a one-way route the grade's work m·g·Δh does not cancel, so its sign shows. Measured: the
+    simulated ride and the reference differ by < 0.1 %; a flipped grade moves the energy by tens of
+    per cent, rolling × 1.05 by ~2 %: the 0.5 % tolerance separates all three (printed with -s)."""
+    import reference_physics as rp
+
+    out = tmp_path / "hilly.csv"
+    res = biro("simulate", "--cycle", one_way_hilly_cycle(tmp_path / "cycle.csv"), "--noise", "none", "--csv", out)
+    assert res.returncode == 0, res.stderr
+    e_meas = measured_energy_j(out)
+    e_ref = reference_energy_j(out)
+    e_flip = reference_energy_j(out, grade_sign=-1.0)
+    e_roll = reference_energy_j(out, rp.Hidden(c_r=1.05 * rp.C_R))
+    z = read_telemetry(out).columns["elevation_m"]
+    print(f"\none-way hilly ride: climb {z[-1] - z[0]:.1f} m; simulate {e_meas / 1e3:.2f} kJ, reference "
+          f"{e_ref / 1e3:.2f} kJ ({100 * (e_meas / e_ref - 1):+.3f} %); flipped grade {e_flip / 1e3:.2f} kJ "
+          f"({100 * (e_flip / e_ref - 1):+.1f} %), rolling x1.05 {e_roll / 1e3:.2f} kJ "
+          f"({100 * (e_roll / e_ref - 1):+.2f} %)")
+    assert z[-1] - z[0] > 30.0
+    assert e_meas == pytest.approx(e_ref, rel=0.005)
+    assert abs(e_flip / e_ref - 1) > 0.1 and abs(e_roll / e_ref - 1) > 0.01  # what the tolerance must catch
+
+
 def measured_energy_j(csv_path):
     tel = read_telemetry(csv_path)
     p = tel.columns["battery_voltage_v"] * tel.columns["battery_current_a"]
