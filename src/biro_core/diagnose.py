@@ -33,9 +33,11 @@ from scipy.optimize import least_squares
 
 from biro_core.effects import CATALOG, effect_class
 from biro_core.errors import BiroInputError
-from biro_core.model import Model, RideInputs
-from biro_core.ops import NUMPY
+from biro_core.fit import fit_profile
+from biro_core.model import Model
+from biro_core.residuals import energy_error_pct, rmse_w, terminal_power, weighted_sse
 from biro_core.ride import PreparedRide
+from biro_core.seams import ride_seams, worst_stretches
 
 # effects that replace others (never candidates while those are in the model), and effects that do not
 # change the battery's terminal power (judged from the voltage, not from power)
@@ -57,21 +59,6 @@ CV_GAIN_MIN = 0.02
 RMSE_GAIN_MIN = 0.03
 ENERGY_GAIN_MIN = 0.03
 CV_GAIN_STRONG = 0.10
-
-
-def terminal_power(model: Model, inputs: RideInputs) -> np.ndarray:
-    """Modeled battery terminal power (W) along the ride; regen gated by the car's own SOC when known.
-
-    The terminal power V·I does not depend on R_i (it only splits V and I), so the comparison needs
-    no SOC integration: this fast path is what fitting calls hundreds of times."""
-    soc = inputs.soc_measured
-    if soc is None:
-        soc = np.full(len(inputs), inputs.soc0 if inputs.soc0 is not None else 0.8)
-    pt = model.point(model.state(inputs, soc), inputs.crew_mass_kg, NUMPY)
-    p = np.broadcast_to(np.asarray(pt.terminal_power, dtype=float), (len(inputs),)).astype(float)
-    if inputs.aux_known_w is not None:
-        p = p + np.nan_to_num(inputs.aux_known_w)
-    return p
 
 
 @dataclass
@@ -242,19 +229,6 @@ class Diagnosis:
         }
 
 
-def _rmse(ride: PreparedRide, power: np.ndarray, mask: np.ndarray | None = None) -> float:
-    w = ride.weights if mask is None else ride.weights * mask
-    r = ride.measured_power - power
-    return float(np.sqrt(np.sum(w * r * r) / max(np.sum(w), 1e-12)))
-
-
-def _energy_error_pct(ride: PreparedRide, power: np.ndarray) -> float:
-    e_meas = ride.measured_energy_j
-    if abs(e_meas) < 1e-9:
-        return math.nan
-    return 100.0 * (float(np.sum(ride.weights * power)) - e_meas) / e_meas
-
-
 def effective_samples(ride: PreparedRide, residual: np.ndarray) -> float:
     """Duration over twice the integrated autocorrelation time of the residual (≥ 1)."""
     t = ride.inputs.t_s
@@ -306,15 +280,15 @@ def candidate_names(model: Model) -> list[str]:
 
 
 def evaluate_candidate(model: Model, ride: PreparedRide, name: str, base_power: np.ndarray, n_eff: float) -> Candidate:
-    rmse0 = _rmse(ride, base_power)
+    rmse0 = rmse_w(ride, base_power)
     reason = judge_inputs(ride, name)
     if reason:
-        return Candidate(name, False, {}, rmse0, _energy_error_pct(ride, base_power), judged=False, reason=reason)
+        return Candidate(name, False, {}, rmse0, energy_error_pct(ride, base_power), judged=False, reason=reason)
     full = fit_effect(model, ride, name)
     params = {p.name: full.values[p.name] for p in free_params(name)}
-    rmse1 = _rmse(ride, full.power)
-    e_after = _energy_error_pct(ride, full.power)
-    sse0 = float(np.sum(ride.weights * (ride.measured_power - base_power) ** 2))
+    rmse1 = rmse_w(ride, full.power)
+    e_after = energy_error_pct(ride, full.power)
+    sse0 = weighted_sse(ride, base_power)
     k = len(params)
     delta_bic = n_eff * math.log(max(full.sse, 1e-12) / max(sse0, 1e-12)) + k * math.log(max(n_eff, 2.0))
     # held-out: fit on A, test on B and the reverse
@@ -381,23 +355,9 @@ def failures(ride: PreparedRide, power: np.ndarray) -> dict[str, Any]:
     r = ride.measured_power - power
     t = ride.inputs.t_s
     w = ride.weights
-    # worst stretches: 30 s windows by mean residual
-    length = 30.0
-    idx = np.floor((t - t[0]) / length).astype(int)
-    nwin = int(idx.max()) + 1
-    sums = np.bincount(idx, weights=w * r, minlength=nwin)
-    wsum = np.bincount(idx, weights=w, minlength=nwin)
-    mean = np.divide(sums, wsum, out=np.zeros(nwin), where=wsum > 0)
-    order = np.argsort(-np.abs(mean))[:5]
-    worst = [
-        {
-            "t_start_s": round(float(t[0] + k * length), 1),
-            "t_end_s": round(float(t[0] + (k + 1) * length), 1),
-            "mean_residual_w": round(float(mean[k]), 1),
-        }
-        for k in order
-        if wsum[k] > 0
-    ]
+    # worst stretches: 30 s windows by mean residual, none across a splice or gap (biro_core.seams)
+    seams = ride_seams(t, ride.telemetry.meta, ride.telemetry.columns)
+    worst = worst_stretches(t, w, r, seams)
     inp = ride.inputs
     by = {"speed_mps": inp.speed, "accel_mps2": inp.accel, "slope": inp.slope}
     if inp.soc_measured is not None:
@@ -425,7 +385,7 @@ def failures(ride: PreparedRide, power: np.ndarray) -> dict[str, Any]:
             for i in range(8)
             if ws[i] > 0
         ]
-    return {"worst_stretches": worst, "residual_by": binned}
+    return {"worst_stretches": worst, "seams": [s.as_dict() for s in seams], "residual_by": binned}
 
 
 def diagnose(ride: PreparedRide, model: Model, add: list[tuple[str, dict[str, float]]] | None = None) -> Diagnosis:
@@ -456,10 +416,10 @@ def diagnose(ride: PreparedRide, model: Model, add: list[tuple[str, dict[str, fl
                 cls.name,
                 dict(model.values[cls.name]),
                 fitted,
-                _rmse(ride, before),
-                _rmse(ride, after),
-                _energy_error_pct(ride, before),
-                _energy_error_pct(ride, after),
+                rmse_w(ride, before),
+                rmse_w(ride, after),
+                energy_error_pct(ride, before),
+                energy_error_pct(ride, after),
             )
         )
     power = terminal_power(model, ride.inputs)
@@ -475,8 +435,8 @@ def diagnose(ride: PreparedRide, model: Model, add: list[tuple[str, dict[str, fl
         model=model,
         ride=ride,
         modeled_power=power,
-        rmse_power_w=_rmse(ride, power),
-        energy_error_pct=_energy_error_pct(ride, power),
+        rmse_power_w=rmse_w(ride, power),
+        energy_error_pct=energy_error_pct(ride, power),
         candidates=cands,
         added=added,
         base_power=base_power,
@@ -527,13 +487,11 @@ def diagnose_rides(
     into `n_folds` groups; fitted on the others, the effect must lower the squared error of the held-out
     group's rides in total by ≥ 2 % and in at least two rides of three).
     """
-    from biro_core.fit import fit_profile  # fit uses terminal_power from here
-
     if not rides:
         raise BiroInputError("no rides to diagnose")
     out: list[JointCandidate] = []
     base = {n: terminal_power(model, r.inputs) for n, r in rides}
-    sse0 = {n: float(np.sum(r.weights * (r.measured_power - base[n]) ** 2)) for n, r in rides}
+    sse0 = {n: weighted_sse(r, base[n]) for n, r in rides}
     neff = {n: effective_samples(r, r.measured_power - base[n]) for n, r in rides}
     for name in names or candidate_names(model):
         # across rides an effect must have what it acts on in every ride it is judged on: without a heading a
@@ -551,7 +509,7 @@ def diagnose_rides(
         start = model.with_effect(name)
         full = fit_profile(start, usable, free)
         m1 = full.model
-        sse1 = {n: float(np.sum(r.weights * (r.measured_power - terminal_power(m1, r.inputs)) ** 2)) for n, r in usable}
+        sse1 = {n: weighted_sse(r, terminal_power(m1, r.inputs)) for n, r in usable}
         n_tot = sum(neff[n] for n, _ in usable)
         dbic = sum(neff[n] * math.log(max(sse1[n], 1e-12) / max(sse0[n], 1e-12)) for n, _ in usable)
         dbic += len(free) * math.log(max(n_tot, 2.0))
@@ -561,7 +519,7 @@ def diagnose_rides(
             train = [x for j, f in enumerate(folds) if j != k for x in f]
             m_tr = fit_profile(start, train, free).model if train else m1
             for n, r in test:
-                s = float(np.sum(r.weights * (r.measured_power - terminal_power(m_tr, r.inputs)) ** 2))
+                s = weighted_sse(r, terminal_power(m_tr, r.inputs))
                 held += s
                 held0 += sse0[n]
                 improved += s < sse0[n]

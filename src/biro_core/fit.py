@@ -8,16 +8,15 @@ and how each ride's energy error changed.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from biro_core.diagnose import terminal_power
 from biro_core.effects import effect_class
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
+from biro_core.residuals import energy_error_pct, rmse_w, terminal_power
 from biro_core.ride import PreparedRide
 
 
@@ -53,16 +52,6 @@ def parse_free(model: Model, specs: list[str] | None) -> list[tuple[str, str]]:
     if not out:
         raise BiroInputError("nothing to fit: the chosen effects have no fittable parameters")
     return out
-
-
-def energy_error_pct(ride: PreparedRide, power: np.ndarray) -> float:
-    e = ride.measured_energy_j
-    return 100.0 * (float(np.sum(ride.weights * power)) - e) / e if abs(e) > 1e-9 else math.nan
-
-
-def _rmse(ride: PreparedRide, power: np.ndarray) -> float:
-    r = ride.measured_power - power
-    return float(np.sqrt(np.sum(ride.weights * r * r) / np.sum(ride.weights)))
 
 
 def fit_profile(
@@ -125,6 +114,6 @@ def fit_profile(
         p0 = terminal_power(model, ride.inputs)
         p1 = terminal_power(fitted, ride.inputs)
         out.rides.append(
-            RideFit(name, energy_error_pct(ride, p0), energy_error_pct(ride, p1), _rmse(ride, p0), _rmse(ride, p1))
+            RideFit(name, energy_error_pct(ride, p0), energy_error_pct(ride, p1), rmse_w(ride, p0), rmse_w(ride, p1))
         )
     return out

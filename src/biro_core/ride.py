@@ -8,11 +8,12 @@ Derived signals, and why:
   plain difference of quantized CAN speed would turn 0.01 km/h steps into spikes.
 - slope (rise/run, positive uphill): a fused `slope` column (`biro elevation`, the elevation node)
   as given; else, when the ride logs a longitudinal accelerometer (`accel_long_mps2`), from the
-  elevation fusion of it with every other source (biro_elevation.fusion.fuse_ride, smoothed;
-  `elevation_m` enters as an outside profile): the accelerometer sees the short hills a coarse
-  profile misses; else from `elevation_m` (an outside profile, e.g. the simulator's road or a DEM)
-  as the least-squares gradient over a 20 m window along travelled distance; else from the fusion
-  of the barometer and GNSS altitude; else 0 and grade cannot be judged.
+  elevation fusion of it with every other source (the `biro.slope_fusion` plugin, i.e.
+  biro_elevation.fusion.fuse_ride, smoothed; `elevation_m` enters as an outside profile): the
+  accelerometer sees the short hills a coarse profile misses; else from `elevation_m` (an outside
+  profile, e.g. the simulator's road or a DEM) as the least-squares gradient over a 20 m window
+  along travelled distance; else from the fusion of the barometer and GNSS altitude; else 0 and
+  grade cannot be judged.
 - heading (0 = north, clockwise): `heading_deg`, else the GNSS track's bearing; else unknown.
 - air density: from pressure and temperature when both are logged.
 """
@@ -21,39 +22,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from biro_core import plugins
 from biro_core.atmosphere import ZERO_C_K, air_density, pressure_at_altitude
 from biro_core.errors import BiroInputError
+from biro_core.geo import EARTH_RADIUS_M
 from biro_core.model import RideInputs
 from biro_core.numerics import cumulative_trapezoid, sample_weights, smooth_derivative
 from biro_core.profile import Profile
+from biro_core.readers import load_ride as load_ride  # every command opens a RIDE from here
 from biro_core.route import _smoothed_slope
-from biro_core.telemetry import Telemetry, read_telemetry
+from biro_core.telemetry import Telemetry
 
 SPEED_WINDOW_S = 2.0
 SLOPE_WINDOW_M = 20.0
 MIN_DURATION_S = 60.0
 MIN_DISTANCE_M = 200.0
-
-
-def load_ride(path: str | Path) -> Telemetry:
-    """Open a RIDE: telemetry CSV (contract §1), a rosbag2 bag of the project, or a candump log."""
-    p = Path(path)
-    if not p.exists():
-        raise BiroInputError(f"{p}: no such file or directory")
-    name = p.name.lower()
-    if p.is_dir() or name.endswith(".mcap") or name.endswith(".db3"):
-        from biro_bringup.bagio import bag_to_telemetry  # rosbags, no rclpy
-
-        return bag_to_telemetry(p)
-    if name.endswith((".log", ".asc", ".blf")):
-        from biro_can_bridge.codec import read_log_telemetry
-
-        return read_log_telemetry(p)
-    return read_telemetry(p)
 
 
 @dataclass
@@ -91,15 +77,15 @@ def heading_from_track(lat: np.ndarray, lon: np.ndarray, speed: np.ndarray, min_
     keep = [0]
     for k in range(1, idx.size):
         j = keep[-1]
-        dn = (la[k] - la[j]) * 6_371_000.0
-        de = (lo[k] - lo[j]) * 6_371_000.0 * math.cos(la[j])
+        dn = (la[k] - la[j]) * EARTH_RADIUS_M
+        de = (lo[k] - lo[j]) * EARTH_RADIUS_M * math.cos(la[j])
         if dn * dn + de * de >= min_step_m * min_step_m:
             keep.append(k)
     if len(keep) < 2:
         return out
     kk = np.array(keep)
-    dn = np.diff(la[kk]) * 6_371_000.0
-    de = np.diff(lo[kk]) * 6_371_000.0 * np.cos(la[kk][:-1])
+    dn = np.diff(la[kk]) * EARTH_RADIUS_M
+    de = np.diff(lo[kk]) * EARTH_RADIUS_M * np.cos(la[kk][:-1])
     bearing = np.mod(np.arctan2(de, dn), 2 * math.pi)
     mid = idx[kk[:-1]] + 0.5 * (idx[kk[1:]] - idx[kk[:-1]])
     unwrapped = np.unwrap(bearing)
@@ -155,11 +141,13 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
         slope_source = "elevation_m"
     elif span > 5.0 and sensors:
         # the elevation fusion (barometer, GNSS altitude gated by pDOP, the accelerometer's slope,
-        # elevation_m as an outside profile; biro_elevation, pure), smoothed
-        from biro_elevation.fusion import fuse_ride
-
-        fused_ride = fuse_ride({k: np.asarray(v) for k, v in cols.items()}, dem=None, smooth=True)
-        if fused_ride.sources and np.isfinite(fused_ride.slope).any():
+        # elevation_m as an outside profile; biro_elevation's, found as a plugin), smoothed
+        fuse = plugins.first(plugins.SLOPE_FUSION_GROUP)
+        fused_ride = None if fuse is None else fuse({k: np.asarray(v) for k, v in cols.items()}, dem=None, smooth=True)
+        if fused_ride is None:
+            notes.append(f"no slope fusion installed (entry points {plugins.SLOPE_FUSION_GROUP}): "
+                         f"{', '.join(sensors)} not used for the slope")
+        elif fused_ride.sources and np.isfinite(fused_ride.slope).any():
             slope = np.nan_to_num(np.clip(fused_ride.slope, -0.4, 0.4))
             slope_source = "fused " + "+".join(fused_ride.sources)
             notes += [f"elevation: {w}" for w in fused_ride.warnings[:3]]
