@@ -17,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from biro_can_bridge.codec import Codec, read_log_telemetry, ride_to_messages, write_ride_log
+from biro_can_bridge.codec import Codec
 from biro_can_bridge.receiver import LogSource, Receiver
+from biro_can_bridge.synthesis import ride_to_messages, write_ride_log
+from biro_can_bridge.telemetry import read_log_telemetry
 
 
 def synthetic_ride(duration_s: float) -> dict[str, np.ndarray]:

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 from biro_can_bridge.codec import WHEEL_RADIUS_M
 from biro_can_bridge.receiver import Sample
+from biro_core.atmosphere import ZERO_C_K
+from biro_core.signs import battery_state_current
 
-KELVIN = 273.15
 NAN = math.nan
 
 # sensor_msgs/BatteryState constants (repeated so this module needs no ROS)
@@ -33,7 +34,7 @@ COVARIANCE_TYPE_APPROXIMATED = 1
 
 
 def _k(celsius: float) -> float:
-    return celsius + KELVIN if math.isfinite(celsius) else NAN
+    return celsius + ZERO_C_K if math.isfinite(celsius) else NAN
 
 
 def _uint(value: float, top: int) -> int:
@@ -117,7 +118,7 @@ def battery_fields(s: Sample, design_capacity_ah: float = 111.0, idle_current_a:
     """sensor_msgs/BatteryState fields from BMS_PACK. ROS sign: current NEGATIVE when discharging."""
     v = s.signals
     bus_current = v.get("PackCurrent", NAN)  # bus: positive = discharging
-    current = -bus_current if math.isfinite(bus_current) else NAN
+    current = battery_state_current(bus_current) if math.isfinite(bus_current) else NAN
     if not math.isfinite(current):
         status = POWER_SUPPLY_STATUS_UNKNOWN
     elif current < -idle_current_a:

@@ -22,9 +22,11 @@ from biro_bringup import diagnostics as diag
 from biro_bringup.noderunner import run_node
 from biro_bringup.params import declare
 from biro_can_bridge import convert
-from biro_can_bridge.codec import Codec, default_timeouts
+from biro_can_bridge.codec import Codec
 from biro_can_bridge.receiver import BusSource, LogSource, MultiSource, Receiver, Sample, open_bus
+from biro_can_bridge.timeouts import default_timeouts
 from biro_core.errors import BiroInputError
+from biro_core.rostime import split_s
 
 SOURCES = ("socketcan", "log", "virtual", "udp_multicast")
 
@@ -33,9 +35,7 @@ def stamp_msg(t: float) -> Any:
     """Bus time (s) -> builtin_interfaces/Time (clamped at 0: ROS time cannot be negative)."""
     from builtin_interfaces.msg import Time
 
-    t = max(0.0, t) if math.isfinite(t) else 0.0
-    sec = int(math.floor(t))
-    nsec = min(int(round((t - sec) * 1e9)), 999_999_999)
+    sec, nsec = split_s(t)
     return Time(sec=sec, nanosec=nsec)
 
 

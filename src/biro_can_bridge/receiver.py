@@ -27,7 +27,9 @@ from typing import Any, Protocol
 
 import can
 
-from biro_can_bridge.codec import Codec, LogFrames, TimeoutTracker, default_timeouts
+from biro_can_bridge.codec import Codec
+from biro_can_bridge.logs import LogFrames
+from biro_can_bridge.timeouts import TimeoutTracker, default_timeouts
 
 # diagnostic_msgs/DiagnosticStatus levels, repeated here so the core needs no ROS
 OK, WARN, ERROR, STALE = 0, 1, 2, 3

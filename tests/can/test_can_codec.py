@@ -10,15 +10,10 @@ import numpy as np
 import pytest
 from can_rides import make_ride
 
-from biro_can_bridge.codec import (
-    WHEEL_RADIUS_M,
-    Codec,
-    LogFrames,
-    quantize_columns,
-    read_log_telemetry,
-    ride_to_messages,
-    write_ride_log,
-)
+from biro_can_bridge.codec import WHEEL_RADIUS_M, Codec
+from biro_can_bridge.logs import LogFrames
+from biro_can_bridge.synthesis import ride_to_messages, write_ride_log
+from biro_can_bridge.telemetry import quantize_columns, read_log_telemetry
 from biro_core.errors import BiroInputError
 
 META = {"crew_mass_kg": "95.5", "ride_id": "4711", "occupants": "2", "start_utc": "2020-08-27T10:00:00Z"}
@@ -173,7 +168,7 @@ def test_quantize_columns_equals_what_the_bus_delivers() -> None:
             ride[k] = np.full_like(v, v[7])  # constant signals: no interpolation or hold error
     q = quantize_columns(ride)
     codec = Codec()
-    from biro_can_bridge.codec import telemetry_from_frames
+    from biro_can_bridge.telemetry import telemetry_from_frames
 
     tel = telemetry_from_frames(enumerate(ride_to_messages(ride, {}, codec), 1), codec=codec)
     tel_cols = tel.columns

@@ -10,8 +10,10 @@ import can
 import numpy as np
 import pytest
 
-from biro_can_bridge.codec import Codec, read_log_telemetry, ride_to_messages
+from biro_can_bridge.codec import Codec
 from biro_can_bridge.receiver import Receiver
+from biro_can_bridge.synthesis import ride_to_messages
+from biro_can_bridge.telemetry import read_log_telemetry
 
 N_FRAMES = 5000
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from can_rides import make_ride
 
-from biro_can_bridge.codec import WHEEL_RADIUS_M, Codec, ride_to_messages, write_ride_log
+from biro_can_bridge.codec import WHEEL_RADIUS_M, Codec
+from biro_can_bridge.synthesis import ride_to_messages, write_ride_log
 
 pytestmark = pytest.mark.ros
 

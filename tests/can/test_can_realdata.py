@@ -17,7 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biro_can_bridge.codec import Codec, LogFrames, read_log_telemetry, write_ride_log
+from biro_can_bridge.codec import Codec
+from biro_can_bridge.logs import LogFrames
+from biro_can_bridge.synthesis import write_ride_log
+from biro_can_bridge.telemetry import read_log_telemetry
 
 
 def real_data_dir() -> Path | None:

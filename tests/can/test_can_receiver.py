@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from can_rides import make_ride
 
-from biro_can_bridge.codec import Codec, ride_to_messages, write_ride_log
+from biro_can_bridge.codec import Codec
 from biro_can_bridge.receiver import (
     OK,
     STALE,
@@ -24,6 +24,7 @@ from biro_can_bridge.receiver import (
     TransmitForbidden,
     open_bus,
 )
+from biro_can_bridge.synthesis import ride_to_messages, write_ride_log
 
 
 def _frame(codec: Codec, name: str, t: float, **values: float) -> can.Message:

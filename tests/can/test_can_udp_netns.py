@@ -39,7 +39,7 @@ SENDER = textwrap.dedent(f"""
     import sys, time, can
     sys.path.insert(0, {str(ROOT / "tests" / "can")!r})
     from can_rides import make_ride
-    from biro_can_bridge.codec import ride_to_messages
+    from biro_can_bridge.synthesis import ride_to_messages
     bus = can.Bus(interface="udp_multicast", channel="{GROUP}")
     for m in ride_to_messages(make_ride(1.0), {{"crew_mass_kg": "80"}}):
         bus.send(m)
@@ -73,7 +73,7 @@ def netns():
 
 def test_udp_multicast_between_two_processes_in_a_namespace(netns: str) -> None:
     pytest.importorskip("msgpack")
-    from biro_can_bridge.codec import ride_to_messages
+    from biro_can_bridge.synthesis import ride_to_messages
 
     sys.path.insert(0, str(ROOT / "tests" / "can"))
     from can_rides import make_ride
