@@ -28,6 +28,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from biro_core.rostime import NS_PER_S, join_ns, stamp_to_ns
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 OWN_PACKAGE = "biro_interfaces"
 
@@ -77,8 +79,7 @@ def header_stamp_ns(msg: Any) -> int | None:
     h = getattr(msg, "header", None)
     if h is None:
         return None
-    ns = int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
-    return ns or None
+    return stamp_to_ns(h.stamp) or None
 
 
 @lru_cache(maxsize=256)
@@ -100,7 +101,7 @@ def cdr_header_stamp_ns(data: bytes | memoryview, msgtype: str) -> int | None:
         return None
     little = data[1] == 1  # encapsulation: 0x0001 CDR_LE, 0x0000 CDR_BE
     sec, nsec = struct.unpack_from("<iI" if little else ">iI", data, 4)
-    ns = sec * 1_000_000_000 + nsec
+    ns = join_ns(sec, nsec)
     return ns if ns > 0 else None
 
 
@@ -306,7 +307,7 @@ class RideRecorder:
         return self._writer.path if self._writer is not None else None
 
     def _bag_path(self, t_ns: int) -> Path:
-        stamp = datetime.fromtimestamp(t_ns / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%SZ")
+        stamp = datetime.fromtimestamp(t_ns / NS_PER_S, tz=UTC).strftime("%Y%m%dT%H%M%SZ")
         base = self.config.output_dir / f"ride_{stamp}"
         path, n = base, 1
         while path.exists():
@@ -379,7 +380,7 @@ class RideRecorder:
             if speed_mps < self.config.park_speed_mps:
                 if self._still_since is None:
                     self._still_since = clock
-                elif not self._parked and clock - self._still_since >= self.config.park_time_s * 1e9:
+                elif not self._parked and clock - self._still_since >= self.config.park_time_s * NS_PER_S:
                     self._parked = True
                     if self._writer is not None:
                         self.log(f"parked for {self.config.park_time_s:g} s: closing {self._writer.path.name}")
@@ -393,7 +394,7 @@ class RideRecorder:
                         self._write(self._preroll.popleft())
         if self._parked:
             self._preroll.append(p)
-            while self._preroll and (t_ns - self._preroll[0].t_ns) >= self.config.preroll_s * 1e9:
+            while self._preroll and (t_ns - self._preroll[0].t_ns) >= self.config.preroll_s * NS_PER_S:
                 self._preroll.popleft()
                 self.dropped += 1
             return

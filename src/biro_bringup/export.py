@@ -19,7 +19,11 @@ from typing import Any
 import numpy as np
 
 from biro_bringup.bagio import header_stamp_ns, typestore
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable
+from biro_core.readers import RideReader
+from biro_core.rostime import NS_PER_S
+from biro_core.signs import from_battery_state_current
+from biro_core.telemetry import Telemetry, telemetry_from_columns, write_telemetry
 
 # topic -> {column: function(msg) -> float}; the base streams first.
 EXTRACT: dict[str, dict[str, Any]] = {
@@ -30,7 +34,7 @@ EXTRACT: dict[str, dict[str, Any]] = {
     },
     "/biro/battery": {
         "battery_voltage_v": lambda m: m.voltage,
-        "battery_current_a": lambda m: -m.current,  # ROS: negative discharging; CSV: positive
+        "battery_current_a": lambda m: from_battery_state_current(m.current),  # ROS: − discharging; CSV: +
         "soc_pct": lambda m: 100.0 * m.percentage,
     },
     "/biro/pressure": {"pressure_pa": lambda m: m.fluid_pressure},
@@ -55,14 +59,26 @@ COLUMN_ORDER = ["t_s", "speed_mps", "battery_voltage_v", "battery_current_a", "s
                 "brake_pedal", "altitude_m", "slope"]
 
 
+BAG_SUFFIXES = (".mcap", ".db3")
+
+
 def _bag_dir(path: Path) -> Path:
-    if path.is_file() and path.suffix == ".mcap":
+    """The bag directory of a bag path (the directory, or the directory of its .mcap / .db3 file)."""
+    if path.is_file() and path.suffix.lower() in BAG_SUFFIXES:
         path = path.parent
+    where = printable(path, 200)
     if not path.exists():
-        raise BiroInputError(f"{path}: no such bag")
+        raise BiroInputError(f"{where}: no such bag")
     if not (path / "metadata.yaml").is_file():
-        raise BiroInputError(f"{path}: not a rosbag2 bag (no metadata.yaml)")
+        inner = sorted(p.parent.name for p in path.glob("*/metadata.yaml")) if path.is_dir() else []
+        hint = f"; give one of the bags in it: {', '.join(printable(n, 40) for n in inner[:3])}" if inner else ""
+        raise BiroInputError(f"{where}: not a rosbag2 bag (no metadata.yaml){hint}")
     return path
+
+
+def is_bag(path: Path) -> bool:
+    """What the bag reader claims: any directory (it says why when it holds no bag), a .mcap or .db3 file."""
+    return path.is_dir() or (path.is_file() and path.suffix.lower() in BAG_SUFFIXES)
 
 
 def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
@@ -98,7 +114,10 @@ def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], 
     except BiroInputError:
         raise
     except Exception as exc:
-        raise BiroInputError(f"{bag}: cannot read bag ({type(exc).__name__}: {exc})") from exc
+        raise BiroInputError(
+            f"{printable(bag, 200)}: cannot read the bag, damaged or cut short "
+            f"({type(exc).__name__}: {printable(exc, 160)})"
+        ) from exc
     series = {}
     for topic, r in rows.items():
         t = np.asarray(r["t"], dtype=np.int64)
@@ -118,10 +137,8 @@ def _hold(t_src: np.ndarray, v_src: np.ndarray, t_out: np.ndarray, max_age_ns: f
     return out
 
 
-def bag_to_telemetry(bag: str | Path) -> Any:
+def bag_to_telemetry(bag: str | Path) -> Telemetry:
     """A project bag as biro_core.telemetry.Telemetry (rows checked like any CSV)."""
-    from biro_core.telemetry import telemetry_from_columns
-
     series, facts = read_bag_series(bag)
     base_topic = "/biro/motor" if "/biro/motor" in series else "/biro/battery" if "/biro/battery" in series else None
     missing = [t for t in ("/biro/motor", "/biro/battery") if t not in series]
@@ -133,7 +150,7 @@ def bag_to_telemetry(bag: str | Path) -> Any:
         if topic not in series:
             continue
         s = series[topic]
-        age = MAX_AGE_S[topic] * 1e9
+        age = MAX_AGE_S[topic] * NS_PER_S
         for col in extract:
             cols[col] = s[col].astype(np.float64) if topic == base_topic else _hold(s["t"], s[col], t, age)
     # Start where speed and battery are both known (the streams start a few ms apart).
@@ -147,12 +164,12 @@ def bag_to_telemetry(bag: str | Path) -> Any:
     t = t[first:]
     cols = {k: v[first:] for k, v in cols.items()}
     t0 = int(t[0])
-    out = {"t_s": (t - t0) / 1e9}
+    out = {"t_s": (t - t0) / NS_PER_S}
     for name in COLUMN_ORDER[1:]:
         if name in cols and not np.all(np.isnan(cols[name])):
             out[name] = cols[name]
     meta = {"vehicle": "biro",
-            "start_utc": datetime.fromtimestamp(t0 / 1e9, tz=UTC).isoformat(timespec="milliseconds")}
+            "start_utc": datetime.fromtimestamp(t0 / NS_PER_S, tz=UTC).isoformat(timespec="milliseconds")}
     rental = [r for r in facts["rental"] if r[2] > 0]
     if rental:
         masses = sorted(r[2] for r in rental)
@@ -166,8 +183,6 @@ def bag_to_telemetry(bag: str | Path) -> Any:
 
 def export_bag(bag: str | Path, csv: str | Path, rate_hz: float | None = None) -> str:
     """Write `bag` as telemetry CSV v1 to `csv`; return a one-line summary."""
-    from biro_core.telemetry import write_telemetry
-
     tel = bag_to_telemetry(bag)
     if rate_hz is not None and len(tel) > 1:
         t = tel.columns["t_s"]
@@ -177,3 +192,9 @@ def export_bag(bag: str | Path, csv: str | Path, rate_hz: float | None = None) -
     skipped = f", {len(tel.issues)} rows reported and skipped" if tel.issues else ""
     return (f"wrote {csv}: {len(tel)} rows, {tel.duration_s:.1f} s, columns "
             f"{', '.join(tel.columns)}{skipped}")
+
+
+BAG_READER = RideReader(
+    "rosbag2 bag", is_bag, bag_to_telemetry,
+    "rosbag2 bag of the graph (its directory with metadata.yaml, or the .mcap / .db3 in it)",
+)

@@ -22,6 +22,10 @@ from rclpy.node import Node
 
 from biro_bringup.noderunner import run_node
 from biro_bringup.params import declare
+from biro_core.profile import load_profile
+from biro_core.signs import battery_state_current
+
+WHEEL_RADIUS_M = float(load_profile("biro").vehicle["wheel_radius_m"])  # the wheel speeds of the motor mode
 
 
 class TestNode(Node):
@@ -75,12 +79,12 @@ class TestNode(Node):
             m = MotorState()
             m.header.stamp = stamp
             m.vehicle_speed_mps = v
-            m.wheel_speed_left_radps = m.wheel_speed_right_radps = v / 0.2526
+            m.wheel_speed_left_radps = m.wheel_speed_right_radps = v / WHEEL_RADIUS_M
             self.pub_motor.publish(m)
             b = BatteryState()
             b.header.stamp = stamp
             b.voltage = 48.0
-            b.current = -20.0
+            b.current = battery_state_current(20.0)  # discharging 20 A
             b.percentage = 0.8
             self.pub_batt.publish(b)
         else:
