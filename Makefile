@@ -25,12 +25,15 @@ $(IFACE_STAMP): $(PIP_STAMP) $(IFACE_SRCS) scripts/build_interfaces.sh
 	scripts/build_interfaces.sh
 	touch $@
 
+# lint-imports: the import contract in pyproject.toml ([tool.importlinter]: layers, biro_core alone, no cycles)
 test: setup
 	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest -q
 
 lint: setup
 	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/lint-imports --no-cache
 
 demo: setup
 	$(PY) -m biro_bringup.demo --log $(DEMO_LOG) --rate $(DEMO_RATE) --out $(DEMO_OUT)
