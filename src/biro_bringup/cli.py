@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable, read_utf8
 
 
 def _rate(text: str) -> float:
@@ -32,14 +32,69 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_launch(args: argparse.Namespace) -> int:
+    """Check every file the graph would read, then start it: a bad input is refused before any node runs."""
     from biro_bringup.launcher import DEFAULT_GRAPH, launch
 
-    if args.params is not None and not Path(args.params).is_file():
-        raise BiroInputError(f"--params {args.params}: no such file")
-    if args.graph is not None and not Path(args.graph).is_file():
-        raise BiroInputError(f"--graph {args.graph}: no such file")
+    for opt, path in (("--params", args.params), ("--graph", args.graph)):
+        if path is not None:
+            read_utf8(path, opt)  # YAML is UTF-8: a binary or latin-1 file is one line, not a traceback
+    if args.replay is not None:
+        check_replay_source(args.replay)
     return launch(graph=args.graph or DEFAULT_GRAPH, params=args.params, replay=args.replay, rate=args.rate,
                   record=args.record)
+
+
+CSV_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".txt")
+SNIFF_BYTES = 8192
+
+
+def check_replay_source(text: str) -> Path:
+    """`--replay` must be something the graph can play: a rosbag2 bag that the bag player opens and that
+    holds messages, or a CAN log (candump .log, .asc, .blf) that holds at least one frame. Checked by
+    opening it the way the player or the CAN bridge will, so that a wrong file is refused in one line
+    before a node starts, not seconds later by a node in the running graph."""
+    from biro_bringup.launcher import is_bag
+
+    path = Path(text)
+    where = f"--replay {printable(text, 200)}"
+    if not path.exists():
+        raise BiroInputError(f"{where}: no such file or bag")
+    if is_bag(path):
+        _check_bag(path, where)
+        return path
+    if path.is_dir():
+        raise BiroInputError(f"{where}: a folder that is not a rosbag2 bag (no metadata.yaml, no .mcap)")
+    from biro_can_bridge.logs import LOG_SUFFIXES, LogFrames, log_kind
+
+    if log_kind(path) not in LOG_SUFFIXES:
+        hint = ("; a telemetry CSV is not replayed through the graph: use `biro diagnose` or `biro elevation` on it"
+                if path.name.lower().endswith(CSV_SUFFIXES) else "")
+        raise BiroInputError(f"{where}: neither a CAN log (.log, .asc, .blf) nor a rosbag2 bag (.mcap, folder){hint}")
+    if log_kind(path) == ".log" and path.suffix.lower() == ".log":
+        with path.open("rb") as fh:
+            if b"\x00" in fh.read(SNIFF_BYTES):
+                raise BiroInputError(f"{where}: a binary file, not a candump text log")
+    frames = LogFrames(path)
+    for _frame in frames:
+        return path  # one frame is enough: the bridge reports bad lines itself while it plays
+    first = f" (first problem: {printable(frames.issues[0])})" if frames.issues else ""
+    raise BiroInputError(f"{where}: no CAN frame in this log{first}")
+
+
+def _check_bag(path: Path, where: str) -> None:
+    """Open the bag as the player does (rosbags AnyReader, the project's message types); refuse an empty one."""
+    from rosbags.highlevel import AnyReader
+
+    from biro_bringup.bagio import typestore
+
+    try:
+        with AnyReader([path], default_typestore=typestore()) as reader:
+            count = reader.message_count
+    except Exception as exc:  # noqa: BLE001 - rosbags raises many types for a damaged or foreign bag
+        why = f"{type(exc).__name__}: {printable(exc)}"
+        raise BiroInputError(f"{where}: the bag player cannot open it ({why})") from None
+    if count == 0:
+        raise BiroInputError(f"{where}: the bag holds no messages")
 
 
 def add_export_arguments(parser: argparse.ArgumentParser) -> None:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.metadata
+import os
 import sys
 
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable
 
 # name -> (module, one-line help). Each module defines add_arguments(parser) and run(args) -> int.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -63,13 +64,32 @@ def main(argv: list[str] | None = None) -> int:
         runner = getattr(mod, f"run_{args.command}", None) or mod.run
         return int(runner(args) or 0)
     except BiroInputError as exc:
-        print(f"biro {command or ''}: {exc}".replace("  ", " "), file=sys.stderr)
-        return 2
+        return _refuse(command, str(exc))
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # `biro diagnose ride.csv | head`: the reader left, not an error of ours
         sys.stderr.close()
         return 0
+    except OSError as exc:  # a path the system refuses (a folder given as a file, no permission, disk full)
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _refuse(command, f"{where}{exc.strerror or exc}")
+    except UnicodeDecodeError as exc:  # a reader that forgot to say which file: still one line, exit 2
+        return _refuse(command, f"an input is not UTF-8 text ({exc.reason} at byte {exc.start})")
+    except Exception as exc:  # a bug of ours: one line that says so; BIRO_DEBUG=1 shows the traceback
+        if os.environ.get("BIRO_DEBUG"):
+            raise
+        _refuse(command, f"internal error, please report it with the command line: {type(exc).__name__}: {exc} "
+                "(BIRO_DEBUG=1 shows the traceback)")
+        return 1
+
+
+MESSAGE_LIMIT = 600  # characters of a one-line refusal
+
+
+def _refuse(command: str | None, message: str) -> int:
+    """Print `message` as one terminal-safe line on stderr (no control bytes, no line breaks); exit status 2."""
+    print(printable(f"biro {command or ''}: {message}".replace("  ", " "), limit=MESSAGE_LIMIT), file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from biro_core.effects import CATALOG, effect_class
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable, read_utf8
 
 PROFILE_DIR = Path(__file__).resolve().parent / "profiles"
 
@@ -106,7 +106,10 @@ def _section(where: str, data: Any, spec: dict[str, tuple[float, float, str]], e
         raise BiroInputError(f"{where}: expected a mapping")
     unknown = set(data) - set(spec) - set(extra)
     if unknown:
-        raise BiroInputError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(spec)}")
+        raise BiroInputError(
+            f"{where}: unknown key(s) {printable(', '.join(map(str, sorted(unknown, key=str))), 200)}; "
+            f"known: {', '.join(spec)}"
+        )
     missing = [k for k in spec if k not in data]
     if missing:
         raise BiroInputError(f"{where}: missing key(s) {', '.join(missing)}")
@@ -120,7 +123,9 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> Profile:
     known = {"name", "description", "vehicle", "battery", "model", "effects"}
     unknown = set(data) - known
     if unknown:
-        raise BiroInputError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
+        raise BiroInputError(
+            f"{source}: unknown top-level key(s) {printable(', '.join(map(str, sorted(unknown, key=str))), 200)}"
+        )
     for key in ("name", "vehicle", "battery", "model"):
         if key not in data:
             raise BiroInputError(f"{source}: missing '{key}'")
@@ -149,7 +154,10 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> Profile:
     except BiroInputError as exc:
         raise BiroInputError(f"{source}: model: {exc}") from None
     effects: dict[str, dict[str, float]] = {}
-    for name, values in (data.get("effects") or {}).items():
+    given = data.get("effects") or {}
+    if not isinstance(given, dict):
+        raise BiroInputError(f"{source}: 'effects' must be a mapping EFFECT: {{param: value}}")
+    for name, values in given.items():
         try:
             cls = effect_class(str(name))
         except BiroInputError as exc:
@@ -192,15 +200,16 @@ def load_profile(name_or_path: str | Path = "biro") -> Profile:
                 f"unknown profile '{name_or_path}': bundled are {', '.join(available_profiles())}, "
                 "or give a path to a YAML file"
             )
-    if not path.exists():
-        raise BiroInputError(f"profile file {path} does not exist")
+    text = read_utf8(path, "profile file")  # a folder, a binary or latin-1 file: one line, no traceback
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise BiroInputError(f"{path}:{where} is not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    return profile_from_dict(data, source=str(path))
+        raise BiroInputError(
+            f"{printable(path, 200)}:{where} is not valid YAML ({printable(getattr(exc, 'problem', exc))})"
+        ) from None
+    return profile_from_dict(data, source=printable(path, 200))
 
 
 __all__ = ["Profile", "load_profile", "profile_from_dict", "available_profiles", "CATALOG"]

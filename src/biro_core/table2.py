@@ -15,6 +15,7 @@ m = 449 kg and C_r = 0.02 on the rollers, P_mm = U_b·I_b − P − P_v (14), μ
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,8 +23,9 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from biro_core.effects import Context, G, MotorLosses, RideState, Rolling
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable, read_utf8
 from biro_core.ops import NUMPY
+from biro_core.profile import load_profile
 
 TABLE2_PATH = Path(__file__).resolve().parent / "data" / "paper_table2.csv"
 DYNO_MASS_KG = 449.0  # paper 3.6
@@ -100,25 +102,27 @@ class Table2Result:
 
 
 def _read(path: Path) -> tuple[list[dict[str, str]], list[int]]:
-    if not path.exists():
-        raise BiroInputError(f"{path}: no such file")
+    text = read_utf8(path, "Table 2 CSV")  # a folder, binary or latin-1 file: one line, no traceback
+    where = printable(path, 200)
     rows, lines, header = [], [], None
-    with path.open(encoding="utf-8") as fh:
-        for lineno, raw in enumerate(csv.reader(fh), start=1):
+    try:
+        for lineno, raw in enumerate(csv.reader(io.StringIO(text, newline="")), start=1):
             if not raw or raw[0].startswith("#"):
                 continue
             if header is None:
                 header = [c.strip() for c in raw]
                 missing = [c for c in COLUMNS if c not in header]
                 if missing:
-                    raise BiroInputError(f"{path}, line {lineno}: missing column(s) {', '.join(missing)}")
+                    raise BiroInputError(f"{where}, line {lineno}: missing column(s) {', '.join(missing)}")
                 continue
             if len(raw) != len(header):
-                raise BiroInputError(f"{path}, line {lineno}: {len(raw)} cells, header has {len(header)}")
+                raise BiroInputError(f"{where}, line {lineno}: {len(raw)} cells, header has {len(header)}")
             rows.append(dict(zip(header, (c.strip() for c in raw))))
             lines.append(lineno)
+    except csv.Error as exc:
+        raise BiroInputError(f"{where}: not a CSV file ({printable(exc)})") from None
     if not rows:
-        raise BiroInputError(f"{path}: no data rows")
+        raise BiroInputError(f"{where}: no data rows")
     return rows, lines
 
 
@@ -126,16 +130,20 @@ def _num(path: Path, line: int, col: str, text: str) -> float:
     try:
         return float(text)
     except ValueError:
-        raise BiroInputError(f"{path}, line {line}, column {col}: '{text}' is not a number") from None
+        raise BiroInputError(
+            f"{printable(path, 200)}, line {line}, column {col}: '{printable(text)}' is not a number"
+        ) from None
 
 
 def _decimals(text: str) -> int:
     return len(text.split(".")[1]) if "." in text else 0
 
 
-def ingest_table2(path: str | Path = TABLE2_PATH, wheel_radius_m: float = 0.2526) -> Table2Result:
-    """Read Table 2, check it against eqs. 12-15, fit c1, c2 and R_i."""
+def ingest_table2(path: str | Path = TABLE2_PATH, wheel_radius_m: float | None = None) -> Table2Result:
+    """Read Table 2, check it against eqs. 12-15, fit c1, c2 and R_i (wheel radius: the biro profile's)."""
     path = Path(path)
+    if wheel_radius_m is None:
+        wheel_radius_m = float(load_profile("biro").vehicle["wheel_radius_m"])
     rows, lines = _read(path)
     raw = {c: np.array([_num(path, ln, c, r[c]) for r, ln in zip(rows, lines)]) for c in COLUMNS}
     v = raw["v_kmh"] / 3.6
