@@ -41,7 +41,7 @@ def main() -> None:
         tmp = Path(d)
         car = Model("biro").with_effect("aux_load", {"power_w": 150.0})
         sim = simulate(car, hour_cycle())
-        cols = apply_sensor_noise(telemetry_columns(sim), np.random.default_rng(1))
+        cols = apply_sensor_noise(telemetry_columns(sim), np.random.default_rng(1), wheel_radius_m=car.wheel_radius)
         tel = telemetry_from_columns(cols, {"vehicle": "biro", "crew_mass_kg": "80"})
         csv = tmp / "hour.csv"
         write_telemetry(csv, tel)

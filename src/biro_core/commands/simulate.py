@@ -8,6 +8,7 @@ from datetime import UTC, datetime
 
 import numpy as np
 
+from biro_core import plugins
 from biro_core.cycles import load_cycle
 from biro_core.effects import parse_effect_spec
 from biro_core.errors import BiroInputError
@@ -16,10 +17,13 @@ from biro_core.profile import load_profile
 from biro_core.simulate import simulate, telemetry_columns
 from biro_core.telemetry import telemetry_from_columns, write_telemetry
 
+CAN_LOG_WRITER_GROUP = "biro.can_log_writer"  # write_ride_log(path, columns, meta) -> frames written
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--cycle", required=True, help="paper-route | ece15 | wltc1 | a CSV with t_s,speed_mps[,elevation_m]"
+        "--cycle", required=True, help="paper-route | ece15 | nedc | eudc | wltc1 | wmtc | wmtc1 | udds | "
+        "a CSV with t_s,speed_mps[,elevation_m]"
     )
     parser.add_argument(
         "--effect",
@@ -85,7 +89,7 @@ def simulated_ride(
     if noise:
         from biro_core.sensors import apply_sensor_noise
 
-        columns = apply_sensor_noise(columns, np.random.default_rng(seed))
+        columns = apply_sensor_noise(columns, np.random.default_rng(seed), wheel_radius_m=model.wheel_radius)
     meta = {
         "vehicle": model.profile.name,
         "crew_mass_kg": f"{sim.crew_mass_kg:g}",
@@ -104,8 +108,11 @@ def run(args: argparse.Namespace) -> int:
     )
     write_telemetry(args.csv, tel)
     if args.can:
-        from biro_can_bridge.codec import write_ride_log
-
+        # the CAN side is biro_can_bridge's, above the core: it registers its log writer (biro_core.plugins)
+        write_ride_log = plugins.first(CAN_LOG_WRITER_GROUP)
+        if write_ride_log is None:
+            raise BiroInputError(f"--can {args.can}: writing CAN logs needs the biro_can_bridge package (entry point "
+                                 f"group {CAN_LOG_WRITER_GROUP}); reinstall biro (`pip install -e .`)")
         ride = dict(tel.columns)
         ride["wheel_torque_nm"] = np.asarray(sim.evaluation.point.motor_force) * model.wheel_radius
         write_ride_log(args.can, ride, tel.meta)
