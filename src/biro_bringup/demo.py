@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from biro_core.errors import BiroInputError
+from biro_core.rostime import NS_PER_S
 
 DEFAULT_LOG = Path("bags/sample_ride.log.gz")
 
@@ -36,12 +37,12 @@ def summarize(bag: Path) -> list[str]:
     series, facts = read_bag_series(bag)
     motor, batt = series.get("/biro/motor"), series.get("/biro/battery")
     if motor is not None and len(motor["t"]) > 1:
-        t = motor["t"] / 1e9
+        t = motor["t"] / NS_PER_S
         dist = float(np.trapezoid(np.nan_to_num(motor["speed_mps"]), t))
         lines.append(f"duration {t[-1] - t[0]:.1f} s, distance {dist / 1000:.3f} km (from /biro/motor), "
                      f"max speed {np.nanmax(motor['speed_mps']) * 3.6:.1f} km/h")
     if batt is not None and len(batt["t"]) > 1:
-        tb = batt["t"] / 1e9
+        tb = batt["t"] / NS_PER_S
         p = batt["battery_voltage_v"] * batt["battery_current_a"]  # positive discharging
         e_meas = float(np.trapezoid(np.nan_to_num(p), tb))
         soc = batt["soc_pct"]

@@ -23,6 +23,7 @@ from biro_bringup.bagio import typestore
 from biro_bringup.noderunner import run_node
 from biro_bringup.params import declare
 from biro_bringup.recorder import message_class
+from biro_core.rostime import NS_PER_S, split_ns
 
 
 class ReplayClock:
@@ -34,10 +35,10 @@ class ReplayClock:
         self.start = start_wall
 
     def wall_at(self, t_ns: int) -> float:
-        return self.start + (t_ns - self.t_first) / 1e9 / self.rate
+        return self.start + (t_ns - self.t_first) / NS_PER_S / self.rate
 
     def bag_time(self, wall: float) -> int:
-        return self.t_first + int((wall - self.start) * self.rate * 1e9)
+        return self.t_first + int((wall - self.start) * self.rate * NS_PER_S)
 
 
 class PlayerNode(Node):
@@ -48,7 +49,7 @@ class PlayerNode(Node):
         self.publish_clock = declare(self, "publish_clock", True, "publish bag time on /clock")
         self.start_delay = declare(self, "start_delay_s", 1.0, "wait for subscribers before the first message",
                                    min_value=0.0, max_value=60.0)
-        self.max_gap_ns = 1e9 * declare(self, "max_gap_s", 300.0, "bag-time gaps longer than this are skipped",
+        self.max_gap_ns = NS_PER_S * declare(self, "max_gap_s", 300.0, "bag-time gaps longer than this are skipped",
                                         min_value=0.0, max_value=1e9)
         self.wait_subs = declare(self, "wait_subscribers_s", 10.0, "then wait up to this for a first subscriber",
                                  min_value=0.0, max_value=600.0)
@@ -84,7 +85,7 @@ class PlayerNode(Node):
         self.replay: ReplayClock | None = None
         self.t_ready = time.monotonic() + self.start_delay
         self.total = self.reader.message_count
-        self.get_logger().info(f"playing {bag}: {self.total} messages, {self.reader.duration / 1e9:.1f} s "
+        self.get_logger().info(f"playing {bag}: {self.total} messages, {self.reader.duration / NS_PER_S:.1f} s "
                                f"at {self.rate:g}x")
         self.create_timer(0.005, self._tick)
         self.diag_pub = self.create_publisher(diag_type(), "/diagnostics", 10)
@@ -123,7 +124,7 @@ class PlayerNode(Node):
         from rosgraph_msgs.msg import Clock
 
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+        msg.clock.sec, msg.clock.nanosec = split_ns(t_ns)
         self.clock_pub.publish(msg)
 
     def _end(self) -> None:

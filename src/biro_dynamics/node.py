@@ -7,11 +7,11 @@ current negative when discharging — flipped here to the core's positive-discha
 `publish_rate_hz` of bus time (so a 20x replay still gives 10 estimates per ride second) and
 /diagnostics at 1 Hz. The estimate is the offline evaluation's, one half-window (1 s) late.
 
-Inputs are paired by their header stamps, not by arrival order: a motor sample waits (up to
-`pairing_wait_s` of bus time) until the battery data of its instant has arrived, then takes the
-latest message of every slower topic stamped at or before it — exactly what `biro export` writes
-for the same bag, so the live and the offline numbers agree. Counters are saved to `state_file`
-and restored at start when sane, so a restarted node resumes its SOC and energies.
+Inputs are paired by their header stamps, not by arrival order (biro_dynamics.pairing: a motor
+sample waits up to `pairing_wait_s` of bus time for the battery data of its instant, then takes
+the latest message of every slower topic stamped at or before it; clock jumps), so the live and
+the offline numbers agree. Counters are saved to `state_file` and restored at start when sane, so
+a restarted node resumes its SOC and energies.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -31,15 +30,11 @@ from biro_bringup import diagnostics as diag
 from biro_bringup.noderunner import run_node
 from biro_bringup.params import declare
 from biro_core.errors import BiroInputError
-from biro_core.live import Estimate, LiveEstimator, LiveSample
+from biro_core.live import Estimate, LiveEstimator
 from biro_core.model import Model
 from biro_core.profile import load_profile
-
-PAIRING_TOLERANCE_S = 0.01  # half of the 20 ms CAN_Motor cycle
-
-
-def stamp_s(msg: Any) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+from biro_core.rostime import split_s, stamp_to_s
+from biro_dynamics.pairing import GNSS_TIMEOUT_S, StampPairing, sample_at
 
 
 class DynamicsNode(Node):
@@ -73,12 +68,13 @@ class DynamicsNode(Node):
         self._restored = not self.state_file
         self.latest: Estimate | None = None
         self.last: dict[str, tuple[float, Any]] = {}  # newest message of each input (for /diagnostics)
-        self.history: dict[str, deque[tuple[float, Any]]] = {}  # recent messages of each input, by stamp
-        self.pending: deque[tuple[float, float]] = deque()  # motor samples (t, speed) waiting for inputs
+        self.pairing = StampPairing({**self.timeouts, "temperature": self.timeouts["ambient"],
+                                     "pressure": self.timeouts["ambient"], "gnss": GNSS_TIMEOUT_S},
+                                    wait_s=self.pairing_wait)
         self._last_pub_t = -math.inf
-        self.rejected_stamps = 0
         self.samples = 0
         self._last_save = time.monotonic()
+        self._save_failed = False
 
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import BatteryState, FluidPressure, Temperature
@@ -98,82 +94,36 @@ class DynamicsNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def on_input(self, key: str, msg: Any) -> None:
-        t = stamp_s(msg)
-        self.last[key] = (t, msg)
-        hist = self.history.setdefault(key, deque())
-        if hist and t < hist[-1][0]:
-            hist.clear()  # the clock went back: the older history belongs to another time line
-        hist.append((t, msg))
-        keep = 3.0 if key == "battery" else 10.0  # bus seconds: beyond every timeout + pairing wait
-        while len(hist) > 2 and hist[1][0] < t - keep:
-            hist.popleft()
-        if key == "battery":
-            self._drain()
+    @property
+    def rejected_stamps(self) -> int:
+        """Motor samples refused for a repeated or backwards stamp (reported on /diagnostics)."""
+        return self.pairing.rejected
 
-    def _at(self, key: str, t: float, timeout: float) -> Any:
-        """The latest message of `key` stamped at or before bus time t (within `timeout`), else None."""
-        hist = self.history.get(key)
-        if not hist:
-            return None
-        for stamp, msg in reversed(hist):  # queries come in time order: the match is near the end
-            if stamp <= t + 1e-9:
-                return msg if t - stamp <= timeout else None
-        return None
+    def on_input(self, key: str, msg: Any) -> None:
+        t = stamp_to_s(msg.header.stamp)
+        self.last[key] = (t, msg)
+        for t_m, speed in self.pairing.add_input(key, t, msg):
+            self._push(t_m, speed)
 
     def on_rental(self, msg: Any) -> None:
         if math.isfinite(msg.crew_mass_kg) and 0.0 <= msg.crew_mass_kg <= 1000.0:
             self.est.crew_mass_kg = float(msg.crew_mass_kg)
 
     def on_motor(self, msg: Any) -> None:
-        t = stamp_s(msg)
         speed = float(msg.vehicle_speed_mps)
         if not math.isfinite(speed):
             return
-        if self.pending and t <= self.pending[-1][0] or not self.pending and self.est.buf and t <= self.est.buf[-1].t:
-            self.rejected_stamps += 1  # a clock jump backwards or a repeated frame: reported, not used
-            newest = self.pending[-1][0] if self.pending else self.est.buf[-1].t
-            if t < newest - 5.0:  # a real jump: a new integration window, the counters are kept
-                counters = self.est.counters
-                self.est = LiveEstimator(self.model, crew_mass_kg=self.est.crew_mass_kg)
-                self.est.counters = counters
-                self.pending.clear()
-                self.history.clear()
-            return
-        self.pending.append((t, max(speed, 0.0)))
-        self._drain()
-
-    def _drain(self) -> None:
-        """Estimate the waiting motor samples whose battery data is in (or waited for long enough)."""
-        bat_hist = self.history.get("battery")
-        newest_bat = bat_hist[-1][0] if bat_hist else -math.inf
-        while self.pending:
-            t, speed = self.pending[0]
-            # the battery frame of the same 20 ms cycle may be stamped a fraction of a millisecond
-            # before the motor frame: within half a cycle the latest one at or before t is already in
-            if newest_bat < t - PAIRING_TOLERANCE_S and self.pending[-1][0] - t < self.pairing_wait:
-                return
-            self.pending.popleft()
-            self._push(t, speed)
+        res = self.pairing.add_motor(stamp_to_s(msg.header.stamp), max(speed, 0.0))
+        if res.clock_jump:  # a new integration window on the new time line; the counters are kept
+            counters = self.est.counters
+            self.est = LiveEstimator(self.model, crew_mass_kg=self.est.crew_mass_kg)
+            self.est.counters = counters
+            self._last_pub_t = -math.inf  # publish on the new time line at once, not once it passes the old one
+        for t, v in res.ready:
+            self._push(t, v)
 
     def _push(self, t: float, speed: float) -> None:
-        s = LiveSample(t=t, speed=speed)
-        bat = self._at("battery", t, self.timeouts["battery"])
-        if bat is not None:
-            s.voltage, s.current = float(bat.voltage), -float(bat.current)  # ROS: negative = discharging
-            s.soc = float(bat.percentage) if 0.0 <= bat.percentage <= 1.0 else math.nan
-        el = self._at("elevation", t, self.timeouts["elevation"])
-        if el is not None and math.isfinite(el.slope):
-            s.slope, s.slope_std = float(el.slope), float(el.slope_std)
-        tmp = self._at("temperature", t, self.timeouts["ambient"])
-        if tmp is not None and math.isfinite(tmp.temperature):
-            s.ambient_temp_k = float(tmp.temperature) + 273.15
-        prs = self._at("pressure", t, self.timeouts["ambient"])
-        if prs is not None and math.isfinite(prs.fluid_pressure):
-            s.pressure_pa = float(prs.fluid_pressure)
-        gn = self._at("gnss", t, 3.0)
-        if gn is not None and math.isfinite(gn.course_rad):
-            s.heading = float(gn.course_rad)
+        s = sample_at(t, speed, self.pairing.inputs_at(t))
         if not self._restored:  # restore at the first sample: its bus time tells whether the state is ours
             self._restored = True
             self.restore_msg = self.est.restore(self.state_file, now_t=t)
@@ -186,19 +136,25 @@ class DynamicsNode(Node):
                 self.publish()
         if self.state_file and time.monotonic() - self._last_save >= self.save_period:
             self._last_save = time.monotonic()
-            try:
-                Path(self.state_file).parent.mkdir(parents=True, exist_ok=True)
-                self.est.save(self.state_file)
-            except OSError as exc:
+            self._save()
+
+    def _save(self) -> None:
+        """Save the counters; a failure is logged once (not at every save period) and retried."""
+        try:
+            Path(self.state_file).parent.mkdir(parents=True, exist_ok=True)
+            self.est.save(self.state_file)
+            self._save_failed = False
+        except OSError as exc:
+            if not self._save_failed:
                 self.get_logger().warning(f"cannot save state to {self.state_file}: {exc}")
+            self._save_failed = True
 
     def publish(self) -> None:
         e = self.latest
         if e is None:
             return
         msg = self.EnergyEstimate()
-        msg.header.stamp.sec = int(e.t)
-        msg.header.stamp.nanosec = int(round((e.t - int(e.t)) * 1e9)) % 1_000_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_s(e.t)
         msg.header.frame_id = "base_link"
         msg.speed_mps = e.speed
         msg.distance_m = e.distance_m
@@ -245,16 +201,12 @@ class DynamicsNode(Node):
         self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), *statuses))
 
     def close(self) -> None:
-        while self.pending:  # what is still waiting for battery data is estimated without it
-            t, speed = self.pending.popleft()
+        for t, speed in self.pairing.flush():  # what still waits for battery data is estimated without it
             self._push(t, speed)
         if self.latest is not None:
             self.publish()
         if self.state_file and self.est.counters.modeled_energy_j:
-            try:
-                self.est.save(self.state_file)
-            except OSError:
-                pass
+            self._save()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -85,3 +85,37 @@ def test_dynamics_node_matches_offline(ros_context, spin_until, tmp_path):
     assert last.modeled_energy_j == pytest.approx(e_off, rel=1e-6)
     assert 0.0 < last.modeled_soc < 0.8 and math.isfinite(last.residual_power_w)
     assert "rolling" in list(last.effect_names) and state.exists()
+
+
+def test_after_a_clock_jump_back_the_node_estimates_and_publishes_on_the_new_time_line(ros_context):
+    from sensor_msgs.msg import BatteryState
+
+    from biro_dynamics.node import DynamicsNode
+    from biro_interfaces.msg import MotorState
+
+    node = DynamicsNode(context=ros_context, parameter_overrides=[])
+    published = []
+    node.publish = lambda: published.append((node.latest.t, node.latest.modeled_energy_j))
+    try:
+        def drive(t0: float, n: int) -> None:
+            for k in range(n):  # 8 m/s, 10 A at 50 V, 50 Hz
+                t = t0 + 0.02 * k
+                b = BatteryState()
+                _stamp(b, t)
+                b.voltage, b.current, b.percentage = 50.0, -10.0, 0.8
+                node.on_input("battery", b)
+                m = MotorState()
+                _stamp(m, t)
+                m.vehicle_speed_mps = 8.0
+                node.on_motor(m)
+
+        drive(1000.0, 500)  # 10 s
+        n_first, e_first = len(published), published[-1][1]
+        assert published[-1][0] == pytest.approx(1000.0 + 0.02 * 499 - 1.0, abs=0.11)  # 1 s late, every 0.1 s
+        drive(100.0, 500)  # the bus clock restarts 900 s earlier
+        assert node.rejected_stamps == 1  # the first sample of the new time line starts it
+        new = published[n_first:]
+        assert len(new) >= 70 and all(100.0 <= t < 111.0 for t, _e in new)  # 10 Hz on the new line at once
+        assert new[-1][1] > e_first  # the energy counters carry on across the jump
+    finally:
+        node.destroy_node()
