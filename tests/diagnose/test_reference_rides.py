@@ -235,3 +235,12 @@ def test_gates_pass_a_load_that_clears_them_all(tmp_path):
     assert cand.delta_bic < -10.0 and all(g["folds"]) and cand.cv_gain >= 0.02 and g["rmse_gain"] >= 0.03
     assert cand.significant, cand.reason
     assert cand.params["power_w"] == pytest.approx(250.0, rel=0.05)
+
+
+def test_gate_strong_heldout_gain_admits_what_delta_bic_alone_would_not(tmp_path):
+    """docs/diagnose.md: ΔBIC < −10 *or* a held-out gain ≥ 10 %. A 120 W load under noise correlated over
+    8 s (n_eff ≈ 43, as on a real trip whose residual wanders): ΔBIC about −5, but fitted on either half it
+    explains ≥ 10 % of the other. Significant, through the held-out arm alone."""
+    cand, g = gate_ride(tmp_path, "gate_strong", 120.0, 300.0, 8.0, seed=1)
+    assert -10.0 <= cand.delta_bic and cand.cv_gain >= 0.10 and all(g["folds"]) and g["rmse_gain"] >= 0.03
+    assert cand.significant, cand.reason

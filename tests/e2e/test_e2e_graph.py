@@ -1,6 +1,8 @@
 """The whole graph, each node its own process: simulate --can -> biro launch --replay --record ->
-bag -> biro export; the dynamics node's energies equal the offline evaluation of the same ride; a
-dynamics node killed with SIGKILL mid-replay is restarted and resumes its counters."""
+bag -> biro export; the dynamics node's energies equal the offline evaluation of the same ride, the
+measured energy integrated straight from the log's BMS frames (V·I, trapezoid; decoded here with
+cantools, not the bridge's codec) and the contract's physics written again (tests/reference_physics.py);
+a dynamics node killed with SIGKILL mid-replay is restarted and resumes its counters."""
 
 from __future__ import annotations
 
@@ -46,6 +48,47 @@ def offline(csv: Path):
     return float(np.sum(ride.weights * terminal_power(model, ride.inputs))), ride.measured_energy_j
 
 
+def frames_energy_j(log: Path) -> float:
+    """∫ V·I dt over the log's BMS_PACK frames (id 0x130): the battery's own numbers, decoded with the DBC
+    by cantools, trapezoid over the frames' bus time. Raw 'not available' values (65535 V, −32768 A) skipped."""
+    import re
+
+    import cantools
+
+    import biro_can_bridge
+
+    db = cantools.database.load_file(str(Path(biro_can_bridge.__file__).with_name("biro.dbc")))
+    msg = db.get_message_by_frame_id(0x130)
+    line_re = re.compile(r"\((\d+\.\d+)\)\s+\S+\s+130#([0-9A-Fa-f]+)")
+    ts, power = [], []
+    for line in log.read_text().splitlines():
+        m = line_re.match(line)
+        if not m:
+            continue
+        data = bytes.fromhex(m.group(2))
+        raw = msg.decode(data, scaling=False, decode_choices=False)
+        if raw["PackVoltage"] == 65535 or raw["PackCurrent"] == -32768:
+            continue
+        sig = msg.decode(data, decode_choices=False)
+        ts.append(float(m.group(1)))
+        power.append(sig["PackVoltage"] * sig["PackCurrent"])  # PackCurrent positive discharging (DBC comment)
+    assert len(ts) > 100, "no BMS frames in the log"
+    return float(np.trapezoid(power, ts))
+
+
+def reference_energy_j(csv: Path) -> float:
+    """The contract's physics written again, on the simulated ride's own speed (flat ECE-15): the battery
+    energy an independent implementation expects, to compare with what the live node modeled."""
+    import reference_physics as rp
+
+    from biro_core.telemetry import read_telemetry
+
+    c = read_telemetry(csv).columns
+    t, v = c["t_s"], c["speed_mps"]
+    assert np.ptp(c["elevation_m"]) < 0.5  # flat: no slope to estimate
+    return rp.run(t, v, np.gradient(v, t), np.zeros_like(t), soc0=c["soc_pct"][0] / 100.0).energy_j
+
+
 def params_with_state(tmp: Path) -> Path:
     """A parameter file giving the dynamics node a state file of this test's own."""
     p = tmp / "params.yaml"
@@ -75,8 +118,16 @@ def test_replayed_graph_matches_offline_evaluation(ride_log, tmp_path):
     e_model, e_meas = offline(out)
     last, n = last_energy(bags[0])
     assert n >= 5  # published on a wall-clock timer: how many depends on the machine, not on the ride
+    e_frames = frames_energy_j(ride_log)
+    e_ref = reference_energy_j(ride_log.with_suffix(".csv"))
+    print(f"\nlive: measured {last.measured_energy_j / 1e3:.2f} kJ, modeled {last.modeled_energy_j / 1e3:.2f} kJ; "
+          f"BMS frames V·I {e_frames / 1e3:.2f} kJ; export measured {e_meas / 1e3:.2f} kJ, offline model "
+          f"{e_model / 1e3:.2f} kJ; reference physics {e_ref / 1e3:.2f} kJ")
     assert last.measured_energy_j == pytest.approx(e_meas, rel=0.005)
     assert last.modeled_energy_j == pytest.approx(e_model, rel=0.005)
+    # not the same code: the battery's own frames, and the contract's physics written again
+    assert last.measured_energy_j == pytest.approx(e_frames, rel=0.005)
+    assert last.modeled_energy_j == pytest.approx(e_ref, rel=0.01)
 
 
 def _children(pid: int) -> dict[int, str]:
