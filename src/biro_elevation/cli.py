@@ -7,7 +7,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable
 
 
 def add_dem_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,9 +22,18 @@ def run_dem(args: argparse.Namespace) -> int:
 
     if not (-90.0 <= args.lat <= 90.0) or not (-180.0 <= args.lon <= 180.0):
         raise BiroInputError(f"coordinates ({args.lat}, {args.lon}) out of range (lat ±90, lon ±180)")
-    dem = DemSource(args.dem)
+    dem = DemSource(_dem_folder(args.dem))
     print(f"{dem.height(args.lat, args.lon):.2f}")
     return 0
+
+
+def _dem_folder(text: str) -> Path:
+    """--dem names a folder of tiles: a file or a missing path is refused here, naming which it is."""
+    path = Path(text)
+    if not path.is_dir():
+        what = "is a file, not a folder of elevation tiles" if path.exists() else "no such folder"
+        raise BiroInputError(f"--dem {printable(text, 200)}: {what}")
+    return path
 
 
 def add_elevation_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,8 +68,11 @@ def run_elevation(args: argparse.Namespace) -> int:
 
     ride = Path(args.ride)
     if not ride.exists():
-        raise BiroInputError(f"{ride}: no such file")
-    dem = DemSource(args.dem) if args.dem else None
+        raise BiroInputError(f"{printable(ride, 200)}: no such file")
+    if args.gpx and not Path(args.gpx).is_file():
+        raise BiroInputError(f"--gpx {printable(args.gpx, 200)}: " + (
+            "is a folder, not a GPX file" if Path(args.gpx).is_dir() else "no such file"))
+    dem = DemSource(_dem_folder(args.dem)) if args.dem else None
     tel = load_ride(ride)  # telemetry CSV, project bag or candump log
     for issue in tel.issues[:20]:
         print(f"biro elevation: {ride}: skipped {issue}", file=sys.stderr)

@@ -99,7 +99,7 @@ def _print_matrix():
     yield
     if RESULTS:
         width = max(len(c) for c in COMMANDS)
-        print("\n\ncommand × input -> exit code (TB = traceback)")
+        print("\n\ncommand × input -> exit code (0 works, 2 one-line refusal; 1 = internal error, TB = traceback)")
         print(f"{'':<{width}}  " + " ".join(f"{k:>7}" for k in INPUTS))
         for cmd in COMMANDS:
             print(f"{cmd:<{width}}  " + " ".join(f"{RESULTS.get((cmd, k), '-'):>7}" for k in INPUTS))
