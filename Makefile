@@ -13,7 +13,7 @@ DEMO_OUT ?= out/demo
 
 export VENV PYTHON
 
-.PHONY: setup demo test lint bench clean distclean sample
+.PHONY: setup demo test lint bench clean distclean sample docs
 
 setup: $(IFACE_STAMP)
 
@@ -45,6 +45,11 @@ sample: setup
 
 bench: setup
 	$(PY) bench/bench_graph.py
+
+# Every figure under docs/img and every number the docs quote, from the commands they describe
+# (scripts/make_docs.py; a few minutes). DOCS_STEPS=walkthrough,breakdown,elevation,detection,real
+docs: setup
+	$(PY) scripts/make_docs.py $(if $(DOCS_STEPS),--steps $(DOCS_STEPS))
 
 clean:
 	rm -rf build out
