@@ -183,6 +183,10 @@ def step_walkthrough(work: Path, docs: Docs) -> None:
         progress(f"walkthrough: biro {' '.join(args)}")
         out[key], _err = biro(args, work)
     docs.blocks["walkthrough-simulate"] = shown(sim, out["simulate"])
+    m = re.match(r"paper-route: (\d+) s", out["simulate"])
+    if m is None:
+        raise SystemExit(f"make_docs: `biro simulate` printed no duration: {out['simulate']}")
+    docs.values["walkthrough-sim_s"] = m.group(1)  # also the bundled sample ride's (same route, same cycle)
     docs.blocks["walkthrough-plain"] = shown(plain, out["plain"])
     docs.blocks["walkthrough-added"] = shown(added, out["added"])
     p = json.loads((work / "plain.json").read_text())
