@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable
 
 FORMAT_VERSION = "1"
 
@@ -290,7 +290,7 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
     if missing:
         raise BiroInputError(
             f"{source}: missing required column(s) {', '.join(missing)} "
-            f"(header on line {header_idx + 1}: {', '.join(names)})"
+            f"(header on line {header_idx + 1}: {printable(', '.join(names), 160)})"
         )
 
     # Data rows. Fast path: purely numeric text goes through numpy's C parser in one call;

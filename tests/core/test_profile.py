@@ -75,3 +75,25 @@ def test_effect_specs_are_checked():
         parse_effect_spec("aux_load:power_w=lots")
     with pytest.raises(BiroInputError, match="catalog has"):
         parse_effect_spec("magic")
+
+
+@pytest.mark.parametrize("content,needle", [
+    ("name: Größe\n".encode("latin-1"), "line 1: not UTF-8 text (byte 0xf6)"),
+    (b"\x00\x01\x1b[2J binary", "a binary file"),
+    (b'name: biro\nvehicle: {}\nbattery: {}\nmodel: [rolling]\n"\\e[2J": 1\n', "unknown top-level key(s) \\x1b[2J"),
+    (b"name: x\neffects: [1, 2]\nvehicle: {}\nbattery: {}\nmodel: [rolling]\n", None),
+])
+def test_unreadable_profile_files_are_one_safe_line(tmp_path, content, needle):
+    path = tmp_path / "p.yaml"
+    path.write_bytes(content)
+    with pytest.raises(BiroInputError) as exc:
+        load_profile(path)
+    msg = str(exc.value)
+    assert not any(ord(c) < 32 for c in msg) and "\n" not in msg
+    if needle:
+        assert needle in msg
+
+
+def test_a_folder_is_not_a_profile(tmp_path):
+    with pytest.raises(BiroInputError, match="is a folder"):
+        load_profile(tmp_path)

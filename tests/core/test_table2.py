@@ -45,3 +45,21 @@ def test_bad_table_names_line_and_column(tmp_path):
     short.write_text("v_kmh,F_n\n15,100\n")
     with pytest.raises(BiroInputError, match="missing column"):
         ingest_table2(short)
+
+
+def test_non_utf8_or_binary_table_is_one_line(tmp_path):
+    latin = tmp_path / "t.csv"
+    latin.write_bytes(TABLE2_PATH.read_bytes() + "# Größe\n".encode("latin-1"))
+    with pytest.raises(BiroInputError, match="not UTF-8 text"):
+        ingest_table2(latin)
+    binary = tmp_path / "b.csv"
+    binary.write_bytes(b"\x00\x1b[2J" * 10)
+    with pytest.raises(BiroInputError, match="binary"):
+        ingest_table2(binary)
+
+
+def test_table2_wheel_radius_is_the_profiles():
+    r = load_profile("biro").vehicle["wheel_radius_m"]
+    default, given, other = ingest_table2(), ingest_table2(wheel_radius_m=r), ingest_table2(wheel_radius_m=1.1 * r)
+    assert (default.c1, default.c2) == (given.c1, given.c2)
+    assert default.c1 != pytest.approx(other.c1, rel=1e-3)

@@ -252,3 +252,13 @@ def test_mostly_clean_file_takes_the_mixed_path_with_the_same_verdicts() -> None
     assert [(i.line, i.column, i.value) for i in tel.issues] == [(i.line, i.column, i.value) for i in full.issues]
     np.testing.assert_allclose(tel.column("t_s")[:5], full.column("t_s"))
     assert len(tel) == 5 + 40 and tel.extra_columns == []
+
+
+def test_refusal_quotes_a_header_without_its_control_bytes(tmp_path: Path) -> None:
+    bad = tmp_path / "escape.csv"
+    bad.write_text("t_s,\x1b[2Jspeed\x07\n0,1\n", encoding="utf-8")
+    with pytest.raises(BiroInputError) as exc:
+        read_telemetry(bad)
+    msg = str(exc.value)
+    assert "missing required column" in msg and "\\x1b[2Jspeed\\x07" in msg
+    assert not any(ord(c) < 32 for c in msg)
