@@ -622,6 +622,8 @@ def write_telemetry(
     `float_format` overrides the per-column printf formats of FLOAT_FORMAT (e.g. {'t_s': '%.4f'}).
     """
     path = Path(path)
+    if path.is_dir():  # else the atomic rename would fail naming its temporary file
+        raise BiroInputError(f"cannot write {printable(path, 200)}: it is a folder; give a file name (OUT.csv)")
     formats = dict(FLOAT_FORMAT)
     if float_format:
         formats.update(float_format)

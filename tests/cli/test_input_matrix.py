@@ -157,3 +157,22 @@ def test_process_cell(cmd, kind, cli_inputs, tmp_path):
     assert r.returncode == 2, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert not control_chars(err + r.stdout.decode("utf-8", errors="backslashreplace"))
+
+
+# Outputs the system refuses (a folder as the file, a folder that does not exist): one line, exit 2.
+OUTPUT_CELLS = {
+    "simulate --csv FOLDER": ["simulate", "--cycle", "ece15", "--noise", "none", "--csv", "{OUT}"],
+    "export --csv FOLDER": ["export", "{BAG}", "--csv", "{OUT}"],
+    "diagnose --json NO/DIR": ["diagnose", "{CSV}", "--json", "{OUT}/no/such/d.json"],
+    "table2 --json NO/DIR": ["table2", "--json", "{OUT}/no/such/t.json"],
+}
+
+
+@pytest.mark.parametrize("name", list(OUTPUT_CELLS))
+def test_unwritable_output_is_one_line(name, cli_inputs, tmp_path, capsys):
+    argv = [a.replace("{OUT}", str(tmp_path)).replace("{CSV}", str(cli_inputs["csv"]))
+            .replace("{BAG}", str(cli_inputs["bag"])) for a in OUTPUT_CELLS[name]]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(tmp_path) in err[0], err
+    assert f"/.{tmp_path.name}." not in err[0], "names the writer's temporary file instead of the output"

@@ -262,3 +262,11 @@ def test_refusal_quotes_a_header_without_its_control_bytes(tmp_path: Path) -> No
     msg = str(exc.value)
     assert "missing required column" in msg and "\\x1b[2Jspeed\\x07" in msg
     assert not any(ord(c) < 32 for c in msg)
+
+
+def test_writing_onto_a_folder_names_the_folder(tmp_path: Path) -> None:
+    tel = telemetry_from_columns({"t_s": np.arange(3.0), "speed_mps": np.ones(3), "battery_voltage_v": np.full(3, 48.0),
+                                  "battery_current_a": np.ones(3)}, {})
+    with pytest.raises(BiroInputError, match="it is a folder"):
+        write_telemetry(tmp_path, tel)
+    assert list(tmp_path.iterdir()) == []
