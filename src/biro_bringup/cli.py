@@ -63,7 +63,9 @@ def check_replay_source(text: str) -> Path:
         _check_bag(path, where)
         return path
     if path.is_dir():
-        raise BiroInputError(f"{where}: a folder that is not a rosbag2 bag (no metadata.yaml, no .mcap)")
+        bags = sorted(p.name for p in path.iterdir() if p.is_dir() and is_bag(p))
+        hint = f"; it holds {len(bags)} bag(s), give one: {printable(', '.join(bags[:3]), 160)}" if bags else ""
+        raise BiroInputError(f"{where}: a folder that is not a rosbag2 bag (no metadata.yaml, no .mcap){hint}")
     from biro_can_bridge.logs import LOG_SUFFIXES, LogFrames, log_kind
 
     if log_kind(path) not in LOG_SUFFIXES:

@@ -46,6 +46,7 @@ def test_bad_sources_say_why(cli_inputs, tmp_path):
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 64)
     cases[broken] = "cannot open"
+    cases[cli_inputs["bag"].parent] = "holds 1 bag.s., give one: ride_20260101T000000Z"
     for path, why in cases.items():
         with pytest.raises(BiroInputError, match=why):
             check_replay_source(str(path))
