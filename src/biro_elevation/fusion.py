@@ -1,81 +1,46 @@
-"""Kalman fusion of barometer, DEM, GNSS altitude and outside profiles into altitude and slope.
+"""Offline elevation fusion of a whole ride: columns in, altitude and slope per row out.
 
-State along travelled distance s (m): x = [h, σ, b]
-  h  road altitude (m, the DEM's datum),
-  σ  dh/ds, rise per metre travelled (sine of the road angle; positive uphill along travel),
-  b  barometer offset (m): baro altitude − h, the unknown reference plus slow weather drift.
-Transition over one sample (ds m, dt s): h += σ·ds; σ random walk in distance (the road bends
-up and down over tens of metres); b random walk in *time* (weather does not care whether we
-move). At standstill ds = 0, so h and σ stand still and every barometer wiggle goes to b: the
-slope cannot blow up. Measurements: barometer h + b; DEM, GNSS altitude and the outside profile
-h, each with its own noise, all innovation-gated; a longitudinal accelerometer (`accel_long_mps2`,
-which reads dv/dt + g·sin α) measures σ = (a − dv/dt)/g directly while the car moves: it sees the
-short hills a coarse profile misses, and the absolute sources hold its mounting bias at bay.
-Offline the Rauch-Tung-Striebel smoother (filterpy) runs the filter backwards too; online the node
-uses `ElevationFilter` step by step.
+The ride's columns become samples (barometer, GNSS fixes with the DEM and an outside profile at
+their positions, GNSS altitude, an outside profile column, the accelerometer's slope), which are
+fed row by row through `step.FusionStep`, the very step the live node uses: on the same samples
+the causal output (`smooth=False`) is the node's. Offline the Rauch-Tung-Striebel smoother
+(filterpy) then runs the filter backwards too. The state and its model are described in `step`.
 Reported `slope` is rise over run, tan α = σ/√(1−σ²), positive uphill along travel.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from biro_core.atmosphere import G0
+from biro_core.geo import to_local_m
 from biro_core.numerics import smooth_derivative
 from biro_elevation import sources as S
+from biro_elevation.step import (
+    SOURCE_NAMES,
+    SRC_ACCEL,
+    SRC_BARO,
+    SRC_DEM,
+    SRC_GNSS,
+    SRC_PROFILE,
+    ElevationFilter,
+    FusionConfig,
+    FusionStep,
+    dem_sigma,
+    rise_over_run,
+)
 
 if TYPE_CHECKING:
     from biro_elevation.dem import DemSource
 
-SRC_BARO, SRC_DEM, SRC_GNSS, SRC_PROFILE, SRC_ACCEL = 1, 2, 4, 8, 16
-SOURCE_NAMES = {
-    SRC_BARO: "barometer", SRC_DEM: "dem", SRC_GNSS: "gnss", SRC_PROFILE: "profile", SRC_ACCEL: "accelerometer"
-}
-_H_BARO = np.array([[1.0, 0.0, 1.0]])
-_H_ABS = np.array([[1.0, 0.0, 0.0]])
-_H_SLOPE = np.array([[0.0, 1.0, 0.0]])
-
-
-def _inv(m: np.ndarray) -> np.ndarray:
-    """filterpy calls inv on the 1x1 innovation covariance every update: skip LAPACK for that."""
-    return 1.0 / m if m.shape == (1, 1) else np.linalg.inv(m)
-
-
-@dataclass
-class FusionConfig:
-    """Noise models and gates; every field is a node parameter of the same name (elevation.yaml)."""
-
-    sigma_baro_m: float = 0.01  # effective white noise of one baro altitude (BME280: 0.2 Pa = 1.7 cm)
-    baro_drift_m_per_sqrt_s: float = 0.006  # random walk of b (weather); absolute sources fix the rest
-    slope_change_per_sqrt_m: float = 0.003  # random walk of σ per √m travelled
-    alt_jitter_m_per_sqrt_m: float = 0.0  # extra h random walk per √m (kerbs, ramps the slope misses)
-    sigma_dem_m: float = 1.5  # DEM post error incl. road vs terrain (SRTM on roads: 1-3 m)
-    dem_pos_sigma_per_pdop_m: float = 1.0  # horizontal GNSS error per unit pDOP (DEM noise × gradient)
-    dem_gradient_step_m: float = 15.0  # finite-difference step for the terrain gradient
-    gnss_base_m: float = 2.5  # GNSS altitude 1σ per unit pDOP
-    gnss_max_pdop: float = 7.0  # above: GNSS altitude rejected (paper §3.1.2: > 7 poor)
-    sigma_profile_m: float = 1.5  # outside (route planner) profile error
-    profile_every_m: float = 10.0  # an unchanged profile value is fused again after this distance
-    sigma_accel_slope: float = 0.03  # 1σ of one accelerometer slope sample (10 Hz; vibration, pitch)
-    accel_window_s: float = 2.0  # accelerometer and wheel speed smoothed alike over this (as the ride's dv/dt)
-    accel_min_speed_mps: float = 1.0  # below: pitch on braking and creeping swamps the slope
-    gate_sigma: float = 4.0  # innovation gate, in standard deviations of the innovation
-    baro_gate_floor_m: float = 2.0  # baro refused only beyond this too (spikes are caught earlier)
-    gnss_reanchor_after_s: float = 60.0  # GNSS may re-anchor only this long after the last DEM/profile
-    gate_reset: int = 20  # consecutive refusals after which a source is believed again
-    init_slope_std: float = 0.08  # prior slope uncertainty (a steep city street)
-    init_alt_std_m: float = 100.0  # prior on h and b when no source has spoken yet
-    standstill_mps: float = 0.05  # below: the car stands (brakes hold), ds = 0
-    standstill_baro_m_per_sqrt_s: float = 0.05  # extra b random walk while standing (see transition)
-    stop_reopen_s: float = 5.0  # after a stop this long the car may drive off another way (U-turn)
-    max_dt_s: float = 2.0  # longer gaps advance distance by at most this much time (clock jumps)
-    frozen_baro_s: float = 3.0  # identical pressure readings longer than this: frozen sensor
-    track_margin_m: float = 25.0  # GNSS fix farther than wheel distance + this from the last: a jump
+__all__ = [
+    "SOURCE_NAMES", "SRC_ACCEL", "SRC_BARO", "SRC_DEM", "SRC_GNSS", "SRC_PROFILE", "ElevationFilter",
+    "ElevationResult", "FusionConfig", "FusionStep", "accel_slope", "dem_sigma", "fuse_ride", "rise_over_run",
+    "travelled_distance",
+]
 
 
 @dataclass
@@ -97,163 +62,6 @@ class ElevationResult:
     baro_offset_m: np.ndarray | None = None
     measurements: dict[str, np.ndarray] = field(default_factory=dict)
     source_mask: np.ndarray | None = None  # bitmask per row of the sources accepted there
-
-
-def rise_over_run(sine: np.ndarray | float) -> np.ndarray | float:
-    """tan α from sin α (state σ = dh/ds along the road)."""
-    s = np.clip(sine, -0.6, 0.6)
-    return s / np.sqrt(1.0 - s * s)
-
-
-class ElevationFilter:
-    """The online filter: `predict(dt, ds)` then `update(source, z, sigma)` per measurement.
-
-    `absolute=False` pins b = 0 (no source will ever give absolute altitude): the altitude is then
-    relative to the first barometer reading and the barometer alone carries the slope.
-    """
-
-    def __init__(self, cfg: FusionConfig | None = None, absolute: bool = True):
-        self.cfg = cfg or FusionConfig()
-        self.absolute = absolute
-        kf = KalmanFilter(dim_x=3, dim_z=1)
-        kf.inv = _inv
-        kf.x = np.zeros((3, 1))
-        a = self.cfg.init_alt_std_m**2
-        kf.P = np.diag([a, self.cfg.init_slope_std**2, a if absolute else 1e-12])
-        self.kf = kf
-        self.initialized = False
-        self.absolute_seen = False  # the first absolute altitude is taken whatever the baro said
-        self.refused = {k: 0 for k in SOURCE_NAMES}  # consecutive refusals per source
-        self.rejected_total = {k: 0 for k in SOURCE_NAMES}
-        self.accepted_total = {k: 0 for k in SOURCE_NAMES}
-        self.events: list[str] = []
-        self.last_F = np.eye(3)
-        self.last_Q = np.zeros((3, 3))
-        self.stopped_s = 0.0  # time at standstill so far
-        self.last_abs_t = -math.inf  # last accepted DEM or profile sample (s)
-
-    def transition(self, dt: float, ds: float) -> tuple[np.ndarray, np.ndarray]:
-        c = self.cfg
-        F = np.array([[1.0, ds, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-        q = c.slope_change_per_sqrt_m**2
-        Q = np.zeros((3, 3))
-        Q[0, 0] = q * ds**3 / 3.0 + c.alt_jitter_m_per_sqrt_m**2 * ds
-        Q[0, 1] = Q[1, 0] = q * ds**2 / 2.0
-        Q[1, 1] = q * ds
-        # b wanders with the weather; standing, the barometer can tell nothing about h (it cannot
-        # change), so b takes every wiggle (doors, HVAC, drift) instead of h and, through their
-        # correlation, the slope
-        q_b = c.baro_drift_m_per_sqrt_s**2 + (c.standstill_baro_m_per_sqrt_s**2 if ds <= 0.0 else 0.0)
-        Q[2, 2] = q_b * dt
-        return F, Q
-
-    def predict(self, dt: float, ds: float) -> None:
-        """Advance by dt seconds and ds ≥ 0 metres travelled."""
-        F, Q = self.transition(max(dt, 0.0), max(ds, 0.0))
-        if ds <= 0.0:
-            self.stopped_s += max(dt, 0.0)
-        else:
-            if self.stopped_s >= self.cfg.stop_reopen_s:
-                # driving off after a real stop: the direction of travel may have turned (a U-turn
-                # flips the slope's sign), so the slope is re-opened to its prior uncertainty
-                Q[1, 1] += self.cfg.init_slope_std**2
-            self.stopped_s = 0.0
-        self.last_F, self.last_Q = F, Q
-        if self.initialized:
-            self.kf.predict(F=F, Q=Q)
-
-    def update(self, src: int, z: float, sigma: float, t: float | None = None) -> bool:
-        """Fuse one altitude measurement (m) of source `src` with 1σ `sigma`; False if refused."""
-        if not (math.isfinite(z) and math.isfinite(sigma) and sigma > 0):
-            return False
-        kf = self.kf
-        H = _H_BARO if src == SRC_BARO else _H_SLOPE if src == SRC_ACCEL else _H_ABS
-        if not self.initialized:
-            # start at the first measurement so the numbers stay well conditioned (a slope
-            # measurement starts the altitude at 0: relative until an absolute source speaks)
-            kf.x[0, 0] = 0.0 if src == SRC_ACCEL else z
-            kf.x[1, 0] = z if src == SRC_ACCEL else kf.x[1, 0]
-            kf.x[2, 0] = 0.0
-            self.initialized = True
-        R = np.array([[sigma * sigma]])
-        y = z - float((H @ kf.x)[0, 0])
-        s = float((H @ kf.P @ H.T)[0, 0]) + sigma * sigma
-        first_abs = src not in (SRC_BARO, SRC_ACCEL) and not self.absolute_seen
-        if first_abs:
-            self.absolute_seen = True
-            if y * y > s:  # widen h (and b) so the first absolute reading sets the level
-                kf.P[0, 0] += y * y
-                if self.absolute:
-                    kf.P[2, 2] += y * y
-        elif y * y > max((self.cfg.gate_sigma**2) * s, self._floor2(src)):
-            self.refused[src] += 1
-            self.rejected_total[src] += 1
-            if self.refused[src] < self.cfg.gate_reset:
-                return False
-            if src == SRC_GNSS and t is not None and t - self.last_abs_t < self.cfg.gnss_reanchor_after_s:
-                # GNSS errors last minutes (multipath): never let it overrule a DEM or profile
-                # that agreed recently — keep refusing it
-                self.refused[src] = 0
-                return False
-            # the source disagrees for a long time: our state is what is wrong — widen and accept
-            where = f" at t={t:.1f} s" if t is not None else ""
-            self.events.append(
-                f"{SOURCE_NAMES[src]} disagreed by {y:+.1f} m for {self.refused[src]} samples{where}: "
-                "state re-anchored on it"
-            )
-            if src == SRC_BARO:
-                kf.P[2, 2] += y * y
-            elif src == SRC_ACCEL:
-                kf.P[1, 1] += y * y
-            else:
-                kf.P[0, 0] += y * y
-                if self.absolute:
-                    kf.P[2, 2] += y * y
-            self.rejected_total[src] -= 1
-        self.refused[src] = 0
-        self.accepted_total[src] += 1
-        if src in (SRC_DEM, SRC_PROFILE) and t is not None:
-            self.last_abs_t = t
-        kf.update(np.array([[z]]), R=R, H=H)
-        return True
-
-    def _floor2(self, src: int) -> float:
-        return self.cfg.baro_gate_floor_m**2 if src == SRC_BARO else 0.0
-
-    # convenience for the node
-    @property
-    def altitude(self) -> tuple[float, float]:
-        return float(self.kf.x[0, 0]), math.sqrt(max(self.kf.P[0, 0], 0.0))
-
-    @property
-    def slope(self) -> tuple[float, float]:
-        """(rise over run, 1σ), positive uphill along travel."""
-        s = float(self.kf.x[1, 0])
-        sd = math.sqrt(max(self.kf.P[1, 1], 0.0))
-        k = 1.0 / (1.0 - min(s * s, 0.36)) ** 1.5  # d tan/d sin
-        return float(rise_over_run(s)), sd * k
-
-
-# ------------------------------------------------------------------------------------ offline
-def dem_sigma(dem: DemSource, lat: np.ndarray, lon: np.ndarray, pdop: np.ndarray, cfg: FusionConfig) -> np.ndarray:
-    """1σ (m) of the DEM height at GNSS positions: post error ⊕ terrain gradient × position error.
-
-    On a hillside a few metres of horizontal GNSS error move the DEM sample up or down the slope;
-    on the flat they do not matter. Position error = `dem_pos_sigma_per_pdop_m`·pDOP (pDOP 5 when
-    unknown).
-    """
-    step = cfg.dem_gradient_step_m
-    dlat = step / S.EARTH_R * 180 / math.pi
-    lat = np.atleast_1d(np.asarray(lat, float))
-    lon = np.atleast_1d(np.asarray(lon, float))
-    dlon = dlat / max(math.cos(math.radians(float(np.nanmean(lat)))), 0.1)
-    gy = (dem.lookup(lat + dlat, lon) - dem.lookup(lat - dlat, lon)) / (2 * step)
-    gx = (dem.lookup(lat, lon + dlon) - dem.lookup(lat, lon - dlon)) / (2 * step)
-    grad = np.hypot(np.nan_to_num(gx), np.nan_to_num(gy))
-    pd = np.atleast_1d(np.asarray(pdop, float))
-    pd = np.where(np.isfinite(pd), pd, 5.0)
-    s_pos = cfg.dem_pos_sigma_per_pdop_m * np.maximum(pd, 1.0)
-    return np.sqrt(cfg.sigma_dem_m**2 + (s_pos * grad) ** 2)
 
 
 def travelled_distance(t_s: np.ndarray, speed: np.ndarray | None, cfg: FusionConfig, warnings: list[str]) -> np.ndarray:
@@ -287,7 +95,7 @@ def _gnss_distance(t_s, lat, lon, ok) -> np.ndarray:
     idx = np.flatnonzero(ok)
     if idx.size < 2:
         return d
-    x, y = S.local_xy(lat[idx], lon[idx], float(lat[idx[0]]), float(lon[idx[0]]))
+    x, y = to_local_m(lat[idx], lon[idx], float(lat[idx[0]]), float(lon[idx[0]]))
     step = np.hypot(np.diff(x), np.diff(y))
     cum = np.concatenate([[0.0], np.cumsum(step)])
     return np.interp(np.arange(n), idx, cum)
@@ -365,6 +173,39 @@ def _held_note(name: str, col: np.ndarray, fresh: np.ndarray, warnings: list[str
         )
 
 
+
+
+@dataclass
+class _RideSamples:
+    """A ride's columns as per-row samples for `FusionStep`; NaN (or False) where a row has none."""
+
+    t: np.ndarray
+    dist: np.ndarray
+    temp_c: np.ndarray  # air temperature at each row: the last valid reading so far (15 °C before any)
+    pressure: np.ndarray | None
+    fix: np.ndarray  # rows holding a new GNSS fix
+    lat: np.ndarray | None
+    lon: np.ndarray | None
+    alt: np.ndarray | None
+    pdop: np.ndarray  # the last valid pDOP so far (NaN before any), as the node holds it
+    profile: np.ndarray | None  # outside profile column (new values, and again every profile_every_m)
+    accel: np.ndarray | None  # accelerometer slope, sin α
+    tracker: S.ProfileTracker | None = None  # a GPX profile, matched at each accepted fix
+
+
+@dataclass
+class _Trace:
+    """The causal filter at every row that moved it (`rows`), with the transitions for the smoother."""
+
+    rows: np.ndarray
+    X: np.ndarray
+    P: np.ndarray
+    F: np.ndarray
+    Q: np.ndarray
+    mask: np.ndarray
+    meas: dict[str, np.ndarray] = field(default_factory=dict)
+
+
 def fuse_ride(
     columns: dict[str, np.ndarray],
     dem: DemSource | None = None,
@@ -375,206 +216,278 @@ def fuse_ride(
     """Altitude and slope of a ride from whatever it has (contract §5), never raising on bad data.
 
     Uses `pressure_pa` (+ `ambient_temp_c`), `lat_deg`/`lon_deg` with `dem`, `gnss_alt_m` (+ `pdop`),
-    `elevation_m` (outside profile); distance from `speed_mps` (else the GNSS track). `profile`
-    (lat, lon, ele arrays, e.g. `sources.read_gpx` of a route planner's GPX) is matched to the
-    accepted GNSS fixes by nearest point along distance and fused like `elevation_m`. Missing or
-    refused sources become `warnings`; a ride with none at all returns NaN altitude and an empty
-    `sources` list. `smooth` runs the RTS smoother (offline); False gives the causal filter.
+    `elevation_m` (outside profile), `accel_long_mps2`; distance from `speed_mps` (else the GNSS
+    track). `profile` (lat, lon, ele arrays, e.g. `sources.read_gpx` of a route planner's GPX) is
+    followed along the accepted GNSS fixes (`sources.ProfileTracker`, as the node does) and fused
+    like `elevation_m`. Missing or refused sources become `warnings`; a ride with none at all returns
+    NaN altitude and an empty `sources` list. `smooth` runs the RTS smoother (offline); False gives
+    the causal filter, sample for sample the node's.
     """
     cfg = cfg or FusionConfig()
     warnings: list[str] = []
-    t = _col(columns, "t_s")
+    t = _time_axis(columns, warnings)
     if t is None:
         n = len(next(iter(columns.values()))) if columns else 0
         nan = np.full(n, np.nan)
         return ElevationResult(nan, nan, nan, nan, nan, [], ["no t_s column: nothing fused"])
-    n = len(t)
-    t = np.where(np.isfinite(t), t, np.nan)
-    if not np.isfinite(t).all():
-        i = np.arange(n)
-        g = np.isfinite(t)
-        t = np.interp(i, i[g], t[g])
-        warnings.append(f"t_s: {int((~g).sum())} missing times interpolated")
-    t = np.maximum.accumulate(t)
-
-    lat, lon = _col(columns, "lat_deg"), _col(columns, "lon_deg")
-    pdop = _col(columns, "pdop")
-    dist = travelled_distance(t, _col(columns, "speed_mps"), cfg, warnings)
-    track_ok = np.zeros(n, bool)
-    if lat is not None and lon is not None:
-        if not np.isfinite(dist).all():
-            rough = np.isfinite(lat) & np.isfinite(lon)
-            dist = _gnss_distance(t, lat, lon, rough)
-            warnings.append("speed_mps missing: distance from the GNSS track")
-        rep = S.SourceReport()
-        new_fix = _fresh(lat, lon)
-        _held_note("lat_deg/lon_deg", lat, new_fix, warnings)
-        lat_n = np.where(new_fix, lat, np.nan)
-        track_ok = S.gate_track(t, lat_n, lon, dist, pdop, margin_m=cfg.track_margin_m, report=rep)
-        warnings.extend(rep.messages)
-    if not np.isfinite(dist).all():
-        dist = np.zeros(n)
-        warnings.append("no speed_mps and no GNSS track: distance unknown, slope cannot be estimated")
-
-    meas: dict[str, np.ndarray] = {}
-    sig: dict[int, np.ndarray] = {}
-    zs: dict[int, np.ndarray] = {}
-
-    # barometer
-    p = _col(columns, "pressure_pa")
-    if p is not None:
-        rep = S.SourceReport()
-        ok = S.check_pressure(p, t, frozen_s=cfg.frozen_baro_s, report=rep)
-        warnings.extend(rep.messages)
-        temp = _col(columns, "ambient_temp_c")
-        if temp is None:
-            warnings.append("ambient_temp_c missing: barometric altitude with 15 °C standard air")
-        z = S.baro_altitude(p, temp, ok)
-        new_p = _fresh(p)
-        _held_note("pressure_pa", p, new_p, warnings)
-        z = np.where(new_p, z, np.nan)
-        zs[SRC_BARO], sig[SRC_BARO] = z, np.full(n, cfg.sigma_baro_m)
-        meas["barometer"] = z
-    else:
-        warnings.append("pressure_pa missing: no barometer, slope from absolute sources only (noisier)")
-
-    # DEM along the accepted GNSS track
-    if dem is not None and track_ok.any():
-        from biro_elevation import dem as D
-
-        la, lo = lat[track_ok], lon[track_ok]
-        seen = len(dem.issues)  # report only what this ride's lookups found (the source is shared)
-        h, reason = dem.lookup_detailed(la, lo)
-        z = np.full(n, np.nan)
-        z[track_ok] = h
-        miss = reason != D.OK
-        if miss.any():
-            idx = np.flatnonzero(track_ok)[miss]
-            tiles = sorted({D.tile_name(a, b) for a, b in zip(lat[idx], lon[idx], strict=True)})
-            kinds = sorted({D.REASONS[int(r)] for r in reason[miss]})
-            warnings.append(
-                f"DEM: {int(miss.sum())} track points without height ({', '.join(kinds)}; tiles "
-                f"{', '.join(tiles[:6])}) from t={t[idx[0]]:.1f} s"
-            )
-        warnings.extend(f"DEM: {m}" for m in dem.issues[seen:])
-        pd = pdop[track_ok] if pdop is not None else np.full(la.shape, np.nan)
-        sd = np.full(n, np.inf)
-        sd[track_ok] = dem_sigma(dem, la, lo, pd, cfg)
-        zs[SRC_DEM], sig[SRC_DEM] = z, sd
-        meas["dem"] = z
-    elif dem is not None:
-        warnings.append("DEM given but the ride has no usable lat_deg/lon_deg: DEM unused")
-
-    # GNSS altitude, gated by pDOP and by the track gate
-    g = _col(columns, "gnss_alt_m")
-    if g is not None:
-        sd = S.gnss_sigma(pdop, n, cfg.gnss_base_m, cfg.gnss_max_pdop)
-        if pdop is None:
-            warnings.append("pdop missing: GNSS altitude weighted as acceptable (pDOP 5)")
-        if lat is not None:
-            sd = np.where(track_ok, sd, np.inf)
-        new_g = _fresh(g, lat, lon) if lat is not None and lon is not None else _fresh(g)
-        poor = new_g & ~np.isfinite(sd)
-        if poor.any():
-            k = int(np.flatnonzero(poor)[0])
-            warnings.append(
-                f"GNSS: {int(poor.sum())} altitudes refused (pDOP > {cfg.gnss_max_pdop:g} or "
-                f"off-track fix), first at t={t[k]:.1f} s"
-            )
-        g = np.where(new_g, g, np.nan)
-        zs[SRC_GNSS], sig[SRC_GNSS] = g, sd
-        meas["gnss_all"] = g  # every new fix's altitude, refused ones included (plots)
-        meas["gnss"] = np.where(np.isfinite(sd), g, np.nan)
-
-    # outside profile: a column, or a GPX matched to the accepted fixes
-    e = _col(columns, "elevation_m")
-    if e is not None:
-        # a profile says something per metre of road, not per row: a new value, or the same value
-        # again once the car has moved on (a flat stretch keeps holding the altitude down)
-        e = np.where(_fresh(e) | _every(dist, cfg.profile_every_m), e, np.nan)
-    if profile is not None:
-        if track_ok.any():
-            m = S.match_profile(np.where(track_ok, lat, np.nan), lon, dist, *profile)
-            if not np.isfinite(m).any():
-                warnings.append("outside profile: no point within reach of the GNSS track, unused")
-            else:
-                lost = int((track_ok & ~np.isfinite(m)).sum())
-                if lost:
-                    warnings.append(f"outside profile: {lost} fixes farther than 30 m from it, unmatched")
-                e = m if e is None else np.where(np.isfinite(m), m, e)
-        else:
-            warnings.append("outside profile given but the ride has no usable GNSS track to match it: unused")
-    if e is not None:
-        zs[SRC_PROFILE], sig[SRC_PROFILE] = e, np.full(n, cfg.sigma_profile_m)
-        meas["profile"] = e
-
-    # longitudinal accelerometer: a slope sensor while moving
-    acc = _col(columns, "accel_long_mps2")
-    if acc is not None:
-        z = accel_slope(t, _col(columns, "speed_mps"), acc, cfg)
-        if np.isfinite(z).any():
-            zs[SRC_ACCEL], sig[SRC_ACCEL] = z, np.full(n, cfg.sigma_accel_slope)
-        else:
-            warnings.append("accel_long_mps2: no sample while moving (or no speed_mps): accelerometer unused")
-
-    relative = (SRC_BARO, SRC_ACCEL)
-    absolute = any(k in zs for k in (SRC_DEM, SRC_GNSS, SRC_PROFILE))
-    absolute = absolute and any(np.isfinite(zs[k]).any() & np.isfinite(sig[k]).any() for k in zs if k not in relative)
-    if not absolute and any(k in zs for k in relative):
+    smp = _samples(columns, t, cfg, profile, warnings)
+    absolute = _has_absolute_source(smp, dem, cfg)
+    if not absolute and (smp.pressure is not None or smp.accel is not None):
         warnings.append("no absolute source (DEM, GNSS, profile): altitude relative to the ride start")
-    f = ElevationFilter(cfg, absolute=absolute)
-
-    order = [k for k in (SRC_PROFILE, SRC_DEM, SRC_GNSS, SRC_BARO, SRC_ACCEL) if k in zs]
-    # the filter steps only through rows that carry a measurement (a 50 Hz bus log has a new
-    # pressure on one row in five); rows between take the last step's state moved along the slope
-    active = np.zeros(n, bool)
-    for k in order:
-        active |= np.isfinite(zs[k]) & np.isfinite(sig[k])
-    rows = np.flatnonzero(active)
-    m = len(rows)
-    X = np.zeros((max(m, 1), 3, 1))
-    P = np.zeros((max(m, 1), 3, 3))
-    Fs = np.zeros((max(m, 1), 3, 3))
-    Qs = np.zeros((max(m, 1), 3, 3))
-    mask = np.zeros(n, np.uint8)
-    zl = {k: zs[k][rows].tolist() for k in order}
-    sl = {k: sig[k][rows].tolist() for k in order}
-    tl, dl = t[rows].tolist(), dist[rows].tolist()
-    first = m
-    for j in range(m):
-        if j:
-            f.predict(tl[j] - tl[j - 1], dl[j] - dl[j - 1])
-        Fs[j], Qs[j] = f.last_F, f.last_Q
-        for k in order:
-            z = zl[k][j]
-            if z == z and f.update(k, z, sl[k][j], tl[j]):
-                mask[rows[j]] |= k
-        if f.initialized:
-            first = min(first, j)
-            X[j] = f.kf.x
-            P[j] = f.kf.P
-    warnings.extend(f.events)
-    for k, name in SOURCE_NAMES.items():
-        if f.rejected_total[k]:
-            warnings.append(f"{name}: {f.rejected_total[k]} measurements refused by the innovation gate")
-    used = [SOURCE_NAMES[k] for k in SOURCE_NAMES if f.accepted_total[k]]
-    if first == m:
+    seen = len(dem.issues) if dem is not None else 0  # report only this ride's DEM issues (the source is shared)
+    step = FusionStep(cfg, absolute=absolute, dem=dem, profile=smp.tracker)
+    if step.dem_sampler is not None and smp.lat is not None and smp.lon is not None:
+        f = smp.fix & np.isfinite(smp.lat) & np.isfinite(smp.lon)
+        step.dem_sampler.prefetch(smp.lat[f], smp.lon[f], smp.pdop[f])
+    trace = _run(step, smp)
+    warnings.extend(_step_warnings(step, smp, dem, seen, profile is not None))
+    n = len(t)
+    if not len(trace.rows):
         nan = np.full(n, np.nan)
         warnings.append("no elevation source usable: altitude and slope unknown")
-        return ElevationResult(dist, nan, nan, nan, nan, [], warnings, nan, meas, mask)
+        return ElevationResult(smp.dist, nan, nan, nan, nan, [], warnings, nan, trace.meas, trace.mask)
+    if smooth and len(trace.rows) > 1:
+        trace.X, trace.P, _, _ = step.f.kf.rts_smoother(trace.X, trace.P, trace.F, trace.Q)
+    return _per_row(trace, smp.dist, step.used, warnings)
 
-    if smooth and m - first > 1:
-        xs, ps, _, _ = f.kf.rts_smoother(X[first:m], P[first:m], Fs[first:m], Qs[first:m])
-        X[first:m], P[first:m] = xs, ps
-    # steps before the first measurement: carry the first estimate back (distance had not moved far)
-    X[:first] = X[first]
-    P[:first] = P[first]
-    # every row from the step at or before it (the first step for rows before any)
-    a = np.clip(np.searchsorted(rows, np.arange(n), side="right") - 1, 0, m - 1)
+
+def _time_axis(columns: dict[str, np.ndarray], warnings: list[str]) -> np.ndarray | None:
+    """t_s with missing times interpolated and never running backwards (None: no t_s at all)."""
+    t = _col(columns, "t_s")
+    if t is None:
+        return None
+    good = np.isfinite(t)
+    if not good.all():
+        i = np.arange(len(t))
+        t = np.interp(i, i[good], t[good])
+        warnings.append(f"t_s: {int((~good).sum())} missing times interpolated")
+    return np.maximum.accumulate(t)
+
+
+def _samples(
+    columns: dict[str, np.ndarray],
+    t: np.ndarray,
+    cfg: FusionConfig,
+    profile: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    warnings: list[str],
+) -> _RideSamples:
+    """Every source's samples per row, with a warning for each source that is missing or held."""
+    n = len(t)
+    lat, lon, alt = _col(columns, "lat_deg"), _col(columns, "lon_deg"), _col(columns, "gnss_alt_m")
+    dist = _distance(columns, t, lat, lon, cfg, warnings)
+    fix = _fix_rows(lat, lon, alt, n, warnings)
+    pdop = _col(columns, "pdop")
+    if alt is not None and pdop is None:
+        warnings.append("pdop missing: GNSS altitude weighted as acceptable (pDOP 5)")
+    tracker = None
+    if profile is not None:
+        try:
+            tracker = S.ProfileTracker(*profile)
+        except S.BiroInputError as exc:
+            warnings.append(f"outside profile: {exc}, unused")
+    return _RideSamples(
+        t=t,
+        dist=dist,
+        temp_c=S.hold_temperature(_col(columns, "ambient_temp_c"), n),
+        pressure=_pressure(columns, warnings),
+        fix=fix,
+        lat=lat,
+        lon=lon,
+        alt=alt,
+        pdop=_held(pdop, n),
+        profile=_profile_column(columns, dist, cfg),
+        accel=_accel(columns, t, cfg, warnings),
+        tracker=tracker,
+    )
+
+
+def _distance(columns, t, lat, lon, cfg: FusionConfig, warnings: list[str]) -> np.ndarray:
+    """Travelled distance: wheel speed, else the GNSS track, else zero (no slope then)."""
+    dist = travelled_distance(t, _col(columns, "speed_mps"), cfg, warnings)
+    if np.isfinite(dist).all():
+        return dist
+    if lat is not None and lon is not None:
+        warnings.append("speed_mps missing: distance from the GNSS track")
+        return _gnss_distance(t, lat, lon, np.isfinite(lat) & np.isfinite(lon))
+    warnings.append("no speed_mps and no GNSS track: distance unknown, slope cannot be estimated")
+    return np.zeros(len(t))
+
+
+def _fix_rows(lat, lon, alt, n: int, warnings: list[str]) -> np.ndarray:
+    """Rows holding a new GNSS fix (a bus log repeats the last one on every row)."""
+    if lat is not None and lon is not None:
+        fresh = _fresh(lat, lon)
+        _held_note("lat_deg/lon_deg", lat, fresh, warnings)
+        return fresh
+    if alt is not None:
+        return _fresh(alt)
+    return np.zeros(n, bool)
+
+
+def _held(col: np.ndarray | None, n: int) -> np.ndarray:
+    """The last finite, positive value so far (NaN before any)."""
+    if col is None:
+        return np.full(n, np.nan)
+    good = np.isfinite(col) & (col > 0)
+    last = np.maximum.accumulate(np.where(good, np.arange(n), -1))
+    return np.where(last >= 0, col[np.maximum(last, 0)], np.nan)
+
+
+def _pressure(columns: dict[str, np.ndarray], warnings: list[str]) -> np.ndarray | None:
+    p = _col(columns, "pressure_pa")
+    if p is None:
+        warnings.append("pressure_pa missing: no barometer, slope from absolute sources only (noisier)")
+        return None
+    if _col(columns, "ambient_temp_c") is None:
+        warnings.append("ambient_temp_c missing: barometric altitude with 15 °C standard air")
+    _held_note("pressure_pa", p, _fresh(p), warnings)
+    return p
+
+
+def _profile_column(columns: dict[str, np.ndarray], dist: np.ndarray, cfg: FusionConfig) -> np.ndarray | None:
+    """An outside profile says something per metre of road, not per row: a new value, or the same
+    value again once the car has moved on (a flat stretch keeps holding the altitude down)."""
+    e = _col(columns, "elevation_m")
+    if e is None:
+        return None
+    return np.where(_fresh(e) | _every(dist, cfg.profile_every_m), e, np.nan)
+
+
+def _accel(columns: dict[str, np.ndarray], t: np.ndarray, cfg: FusionConfig, warnings: list[str]) -> np.ndarray | None:
+    acc = _col(columns, "accel_long_mps2")
+    if acc is None:
+        return None
+    z = accel_slope(t, _col(columns, "speed_mps"), acc, cfg)
+    if not np.isfinite(z).any():
+        warnings.append("accel_long_mps2: no sample while moving (or no speed_mps): accelerometer unused")
+        return None
+    return z
+
+
+def _has_absolute_source(smp: _RideSamples, dem: DemSource | None, cfg: FusionConfig) -> bool:
+    """Will any source give absolute altitude? If none, the barometer offset is pinned at 0 (relative)."""
+    if smp.profile is not None and np.isfinite(smp.profile).any():
+        return True
+    fix = smp.fix
+    if smp.alt is not None:
+        sd = S.gnss_sigma(smp.pdop[fix], int(fix.sum()), cfg.gnss_base_m, cfg.gnss_max_pdop)
+        if (np.isfinite(smp.alt[fix]) & np.isfinite(sd)).any():
+            return True
+    if smp.lat is None or smp.lon is None or not fix.any():
+        return False
+    return smp.tracker is not None or (dem is not None and np.isfinite(dem.lookup(smp.lat[fix], smp.lon[fix])).any())
+
+
+def _run(step: FusionStep, smp: _RideSamples) -> _Trace:
+    """Feed every row's samples to the step, in the node's order: profile, fix (profile, DEM, GNSS),
+    barometer, accelerometer; keep the state of each row that moved the filter."""
+    n = len(smp.t)
+    cand = smp.fix.copy()
+    for col in (smp.pressure, smp.profile, smp.accel):
+        if col is not None:
+            cand |= np.isfinite(col)
+    idx = np.flatnonzero(cand)
+    k = len(idx)
+    X, P = np.zeros((k, 3, 1)), np.zeros((k, 3, 3))
+    F, Q = np.tile(np.eye(3), (k, 1, 1)), np.zeros((k, 3, 3))
+    rows = np.zeros(k, int)
+    mask = np.zeros(n, np.uint8)
+    offered = {src: np.full(n, np.nan) for src in SOURCE_NAMES}
+    lists = {
+        name: (col.tolist() if col is not None else None)
+        for name, col in (
+            ("p", smp.pressure), ("e", smp.profile), ("a", smp.accel), ("lat", smp.lat), ("lon", smp.lon),
+            ("alt", smp.alt),
+        )
+    }
+    tl, dl, temp, pdop, fix = smp.t.tolist(), smp.dist.tolist(), smp.temp_c.tolist(), smp.pdop.tolist(), smp.fix
+    p, e, a = lists["p"], lists["e"], lists["a"]
+    nan = float("nan")
+    m = 0
+    for i in idx.tolist():
+        ti, di = tl[i], dl[i]
+        changes, predicts = step.changes, step.predicts
+        step.offered, step.accepted = {}, 0
+        if e is not None and e[i] == e[i]:
+            step.profile_value(ti, di, e[i])
+        if fix[i]:
+            la = lists["lat"][i] if lists["lat"] is not None else nan
+            lo = lists["lon"][i] if lists["lon"] is not None else nan
+            al = lists["alt"][i] if lists["alt"] is not None else nan
+            step.fix(ti, di, la, lo, al, pdop[i])
+        if p is not None and p[i] == p[i]:
+            step.temperature(temp[i])
+            step.pressure(ti, di, p[i])
+        if a is not None and a[i] == a[i]:
+            step.accel(ti, di, a[i])
+        for src, z in step.offered.items():
+            offered[src][i] = z
+        mask[i] = step.accepted
+        if step.changes > changes and step.f.initialized:
+            rows[m] = i
+            X[m], P[m] = step.f.kf.x, step.f.kf.P
+            if step.predicts > predicts:
+                F[m], Q[m] = step.f.last_F, step.f.last_Q
+            m += 1
+    meas = _measurements(offered, smp)
+    return _Trace(rows[:m], X[:m], P[:m], F[:m], Q[:m], mask, meas)
+
+
+def _measurements(offered: dict[int, np.ndarray], smp: _RideSamples) -> dict[str, np.ndarray]:
+    """Each source's altitude per row for the plots (NaN where absent or refused by its checks)."""
+    meas = {"barometer": offered[SRC_BARO]} if smp.pressure is not None else {}
+    if np.isfinite(offered[SRC_DEM]).any():
+        meas["dem"] = offered[SRC_DEM]
+    if smp.alt is not None:
+        meas["gnss_all"] = np.where(smp.fix, smp.alt, np.nan)  # every new fix's altitude, refused ones included
+        meas["gnss"] = offered[SRC_GNSS]
+    if smp.profile is not None or smp.tracker is not None:
+        meas["profile"] = offered[SRC_PROFILE]
+    return meas
+
+
+def _step_warnings(step: FusionStep, smp: _RideSamples, dem: DemSource | None, seen: int, gpx: bool) -> list[str]:
+    """What the step refused or could not use, source by source, with the time it began."""
+    out = list(step.track.finish().messages) if smp.fix.any() and smp.lat is not None else []
+    out.extend(step.baro.finish().messages)
+    tally = step.fixes
+    on_track = step.track.anchor is not None
+    if dem is not None:
+        if not on_track:
+            out.append("DEM given but the ride has no usable lat_deg/lon_deg: DEM unused")
+        elif tally.dem_missing:
+            out.append(
+                f"DEM: {tally.dem_missing} track points without height ({', '.join(sorted(tally.dem_kinds))}; "
+                f"tiles {', '.join(sorted(tally.dem_tiles)[:6])}) from t={tally.dem_first_t:.1f} s"
+            )
+        out.extend(f"DEM: {m}" for m in dem.issues[seen:])
+    if tally.gnss_refused:
+        out.append(
+            f"GNSS: {tally.gnss_refused} altitudes refused (pDOP > {step.cfg.gnss_max_pdop:g} or "
+            f"off-track fix), first at t={tally.gnss_first_t:.1f} s"
+        )
+    if gpx and step.profile is not None:
+        if not on_track:
+            out.append("outside profile given but the ride has no usable GNSS track to match it: unused")
+        elif not tally.profile_matched:
+            out.append("outside profile: no point within reach of the GNSS track, unused")
+        elif tally.profile_unmatched:
+            out.append(f"outside profile: {tally.profile_unmatched} fixes farther than 30 m from it, unmatched")
+    out.extend(step.events())
+    return out
+
+
+def _per_row(trace: _Trace, dist: np.ndarray, used: list[str], warnings: list[str]) -> ElevationResult:
+    """Every row from the filter state at or before it (the first state for rows before any), its
+    altitude moved along the slope by the distance travelled since."""
+    n, rows, X, P = len(dist), trace.rows, trace.X, trace.P
+    a = np.clip(np.searchsorted(rows, np.arange(n), side="right") - 1, 0, len(rows) - 1)
     sv = X[a, 1, 0]
     h = X[a, 0, 0] + sv * np.maximum(dist - dist[rows[a]], 0.0)
     h_sd = np.sqrt(np.maximum(P[a, 0, 0], 0))
     s_sd = np.sqrt(np.maximum(P[a, 1, 1], 0))
     slope = rise_over_run(sv)
     slope_sd = s_sd / (1.0 - np.minimum(sv * sv, 0.36)) ** 1.5
-    return ElevationResult(dist, h, h_sd, np.asarray(slope), slope_sd, used, warnings, X[a, 2, 0], meas, mask)
+    return ElevationResult(
+        dist, h, h_sd, np.asarray(slope), slope_sd, used, warnings, X[a, 2, 0], trace.meas, trace.mask
+    )

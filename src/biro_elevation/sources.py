@@ -3,6 +3,9 @@
 Each function turns raw columns into altitude measurements with a per-sample noise level (m, 1σ;
 inf = unusable) and reports what it refused, with the time where it happened. Nothing here
 guesses a value to cover a hole: a refused sample is simply absent for the filter.
+The checks that need memory (`BaroGate`, `TrackGate`) work one sample at a time, so the live node
+and the offline fusion run the very same code (through `step.FusionStep`); `check_pressure` and
+`gate_track` run them over whole columns.
 """
 
 from __future__ import annotations
@@ -15,11 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from biro_core.atmosphere import G0  # m/s², standard gravity (the one barometric altimetry is defined with)
-from biro_core.atmosphere import R_DRY_AIR as R_DRY  # J/(kg·K), dry air: one constant for model and altimetry
+from biro_core.atmosphere import ZERO_C_K, altitude_difference
 from biro_core.errors import BiroInputError
+from biro_core.geo import to_local_m
 
-EARTH_R = 6_371_000.0  # m, mean Earth radius for local distances
 PRESSURE_RANGE_PA = (30_000.0, 110_000.0)  # BME280 operating range is 300..1100 hPa
 TEMP_RANGE_C = (-40.0, 85.0)  # BME280 operating range
 
@@ -36,14 +38,155 @@ class SourceReport:
         self.rejected += n
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) index ranges where mask is true."""
-    m = np.concatenate([[False], mask.astype(bool), [False]])
-    d = np.diff(m.astype(np.int8))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
-
-
 # ------------------------------------------------------------------------------------ barometer
+class BaroGate:
+    """The barometer's sample checks, in time order, and its altitude: `push(t, p, temp_k)` per sample.
+
+    Refuses NaN, values outside the sensor's range, repeats (a value equal to the previous one is
+    either held by a bus log or a frozen sensor: no news either way) and spikes (a step faster than
+    `max_rate_pa_s` plus 5 Pa, i.e. ~12 m/s of climb: no road does that). Identical readings for
+    longer than `frozen_s` (longer for a coarsely quantized logger) mark the sensor *frozen*: a live
+    BME280 always shows its 0.2 Pa noise. A step that persists (>= 3 s, consistent) is the new truth:
+    the gate re-anchors on it. Accepted samples return the barometric altitude (m) relative to the
+    first one, summed layer by layer with each layer's mean temperature (`altitude_difference`).
+    """
+
+    def __init__(self, frozen_s: float = 3.0, max_rate_pa_s: float = 150.0, report: SourceReport | None = None):
+        self.frozen_s = frozen_s
+        self.max_rate_pa_s = max_rate_pa_s
+        self.report = report if report is not None else SourceReport()
+        self.refused = 0  # every sample not used: out of range, frozen, spike
+        self.frozen_samples = 0
+        self.frozen = False
+        self.run_p: float | None = None  # the current run of identical values: value, first/last time, count
+        self.run_t0 = self.run_t1 = 0.0
+        self.run_n = 0
+        self.resolution = math.inf  # smallest step seen between different values: the logger's resolution
+        self.p_last: float | None = None  # last accepted sample: pressure, time, temperature (K)
+        self.t_last = -math.inf
+        self.temp_last_k = 0.0
+        self.altitude_m = 0.0
+        self.spikes: list[tuple[float, float]] = []  # refused steps not yet resolved: (t, p)
+        self.out_of_range = 0
+        self.first_out_of_range: tuple[float, float] | None = None
+
+    def push(self, t: float, p: float, temp_k: float) -> float | None:
+        """Barometric altitude (m) of this sample, or None if refused."""
+        if not math.isfinite(p):
+            return None
+        if not PRESSURE_RANGE_PA[0] <= p <= PRESSURE_RANGE_PA[1]:
+            self.refused += 1
+            self.out_of_range += 1
+            if self.first_out_of_range is None:
+                self.first_out_of_range = (t, p)
+            return None
+        if p == self.run_p:
+            self._repeat(t)
+            return None
+        self._end_run()
+        if self.run_p is not None:
+            self.resolution = min(self.resolution, abs(p - self.run_p))
+        self.run_p, self.run_t0, self.run_t1, self.run_n = p, t, t, 1
+        return self._spike_gate(t, p, temp_k)
+
+    def _repeat(self, t: float) -> None:
+        self.run_n += 1
+        self.run_t1 = t
+        # a 1 Pa logger may truly not change for a while: the frozen time scales with the resolution
+        res = self.resolution if math.isfinite(self.resolution) else 0.0
+        if t - self.run_t0 > self.frozen_s * max(1.0, res / 0.2):
+            self.frozen = True
+        if self.frozen:
+            self.frozen_samples += 1
+            self.refused += 1
+
+    def _end_run(self) -> None:
+        if self.frozen:
+            self.report.add(
+                f"pressure_pa frozen at {self.run_p:.2f} Pa from t={self.run_t0:.1f} s to t={self.run_t1:.1f} s "
+                f"({self.run_n} samples): barometer ignored there",
+                0,
+            )
+        self.frozen = False
+
+    def _spike_gate(self, t: float, p: float, temp_k: float) -> float | None:
+        if self.p_last is not None:
+            dt = max(t - self.t_last, 1e-3)
+            if abs(p - self.p_last) > self.max_rate_pa_s * dt + 5.0:
+                self.spikes.append((t, p))
+                if not (len(self.spikes) >= 2 and t - self.spikes[0][0] >= 3.0 and self._consistent()):
+                    self.refused += 1
+                    return None
+                # the new level persists: it is the truth, re-anchor on it
+                self.report.add(
+                    f"pressure_pa stepped by {self.spikes[0][1] - self.p_last:+.0f} Pa at t={self.spikes[0][0]:.1f} s "
+                    "and stayed: barometer re-anchored",
+                    0,
+                )
+                self.refused -= len(self.spikes) - 1
+                self.spikes = []
+            elif self.spikes:
+                self._report_spikes()
+            self.altitude_m += altitude_difference(self.p_last, p, 0.5 * (self.temp_last_k + temp_k))
+        self.p_last, self.t_last, self.temp_last_k = p, t, temp_k
+        return self.altitude_m
+
+    def _consistent(self) -> bool:
+        v = [q for _, q in self.spikes]
+        span = self.spikes[-1][0] - self.spikes[0][0]
+        return max(v) - min(v) < 150.0 * max(span, 1.0) * 0.2 + 10.0
+
+    def _report_spikes(self) -> None:
+        t0, p0 = self.spikes[0]
+        self.report.add(f"pressure_pa: {len(self.spikes)} spike sample(s) from t={t0:.1f} s ({p0:.1f} Pa) refused", 0)
+        self.spikes = []
+
+    def finish(self) -> SourceReport:
+        """Report what is still open at the end of the ride (a frozen run, unresolved spikes, range refusals)."""
+        self._end_run()
+        if self.spikes:
+            self._report_spikes()
+        if self.out_of_range:
+            t0, p0 = self.first_out_of_range
+            self.report.add(
+                f"pressure_pa: {self.out_of_range} values outside {PRESSURE_RANGE_PA[0]:.0f}.."
+                f"{PRESSURE_RANGE_PA[1]:.0f} Pa refused (first {p0:.1f} Pa at t={t0:.1f} s)",
+                0,
+            )
+            self.out_of_range = 0
+        self.report.rejected = self.refused
+        return self.report
+
+
+def baro_altitude(
+    pressure_pa: np.ndarray,
+    temp_c: np.ndarray | None,
+    t_s: np.ndarray,
+    frozen_s: float = 3.0,
+    max_rate_pa_s: float = 150.0,
+    report: SourceReport | None = None,
+) -> np.ndarray:
+    """`BaroGate` over a whole column: barometric altitude (m) relative to the first used sample, NaN
+    where refused.
+
+    Hypsometric formula layer by layer, dh = (R_d·T̄/g)·ln(p_prev/p) with T̄ the mean of the two
+    layers' air temperatures (K), so a warm day stretches the height scale as the real atmosphere
+    does (~0.37 %/K). Only differences matter: the absolute offset and the slow weather drift are
+    the fusion's `baro_offset` state. `temp_c` (°C, NaN where absent) is held from its last valid
+    reading, as a live node has it (15 °C before any).
+    """
+    gate = BaroGate(frozen_s, max_rate_pa_s, report)
+    p = np.asarray(pressure_pa, float)
+    temp = hold_temperature(temp_c, len(p)) + ZERO_C_K
+    z = np.full(len(p), np.nan)
+    for i, (ti, pi, ki) in enumerate(zip(np.asarray(t_s, float).tolist(), p.tolist(), temp.tolist(), strict=True)):
+        a = gate.push(ti, pi, ki)
+        if a is not None:
+            z[i] = a
+    gate.finish()
+    return z
+
+
 def check_pressure(
     p: np.ndarray,
     t_s: np.ndarray,
@@ -51,123 +194,18 @@ def check_pressure(
     max_rate_pa_s: float = 150.0,
     report: SourceReport | None = None,
 ) -> np.ndarray:
-    """Mask of pressure samples fit to use.
-
-    Refuses NaN, values outside the sensor's range, spikes (a step faster than `max_rate_pa_s`
-    plus 5 Pa, i.e. ~12 m/s of climb: no road does that) and a *frozen* sensor — the same value
-    repeated for longer than `frozen_s` (a live BME280 always shows its 0.2 Pa noise).
-    """
-    report = report if report is not None else SourceReport()
-    p = np.asarray(p, float)
-    ok = np.isfinite(p) & (p >= PRESSURE_RANGE_PA[0]) & (p <= PRESSURE_RANGE_PA[1])
-    bad_range = np.isfinite(p) & ~ok
-    if bad_range.any():
-        i = int(np.flatnonzero(bad_range)[0])
-        report.add(
-            f"pressure_pa: {int(bad_range.sum())} values outside {PRESSURE_RANGE_PA[0]:.0f}.."
-            f"{PRESSURE_RANGE_PA[1]:.0f} Pa refused (first {p[i]:.1f} Pa at t={t_s[i]:.1f} s)",
-            int(bad_range.sum()),
-        )
-    idx = np.flatnonzero(ok)
-    if idx.size > 1:
-        # frozen: runs of exactly equal consecutive valid values lasting longer than frozen_s —
-        # longer for a coarsely quantized logger (a 1 Pa step may truly not change for a while)
-        steps = np.abs(np.diff(p[idx]))
-        steps = steps[steps > 0]
-        resolution = float(np.min(steps)) if steps.size else 0.0
-        frozen_eff = frozen_s * max(1.0, resolution / 0.2)
-        same = np.diff(p[idx]) == 0.0
-        for a, b in _runs(same):
-            i0, i1 = idx[a], idx[b]  # samples a..b (inclusive) all equal
-            if t_s[i1] - t_s[i0] > frozen_eff:
-                ok[i0 : i1 + 1] = False
-                report.add(
-                    f"pressure_pa frozen at {p[i0]:.2f} Pa from t={t_s[i0]:.1f} s to t={t_s[i1]:.1f} s "
-                    f"({i1 - i0 + 1} samples): barometer ignored there",
-                    int(i1 - i0 + 1),
-                )
-        # spikes: a jump faster than any road allows, against the last accepted sample
-        idx = np.flatnonzero(ok)
-        last = idx[0] if idx.size else 0
-        spikes = []
-        for i in idx[1:]:
-            dt = max(t_s[i] - t_s[last], 1e-3)
-            if abs(p[i] - p[last]) > max_rate_pa_s * dt + 5.0:
-                # a step: keep refusing until values come back near the last good one, unless the
-                # new level persists (>= 3 s): then it is the truth and we re-anchor on it.
-                spikes.append(i)
-                if len(spikes) >= 2 and t_s[i] - t_s[spikes[0]] >= 3.0 and _consistent(p, t_s, spikes):
-                    report.add(
-                        f"pressure_pa stepped by {p[spikes[0]] - p[last]:+.0f} Pa at t={t_s[spikes[0]]:.1f} s "
-                        "and stayed: barometer re-anchored",
-                        0,
-                    )
-                    for j in spikes:
-                        ok[j] = True
-                    last = i
-                    spikes = []
-                continue
-            if spikes:
-                _report_spikes(report, p, t_s, spikes, ok)
-                spikes = []
-            last = i
-        if spikes:
-            _report_spikes(report, p, t_s, spikes, ok)
-    return ok
+    """Mask of the pressure samples `BaroGate` uses (range, repeats, frozen, spikes)."""
+    return np.isfinite(baro_altitude(p, None, t_s, frozen_s, max_rate_pa_s, report))
 
 
-def _consistent(p: np.ndarray, t_s: np.ndarray, idx: list[int]) -> bool:
-    v = p[idx]
-    return float(np.max(v) - np.min(v)) < 150.0 * max(t_s[idx[-1]] - t_s[idx[0]], 1.0) * 0.2 + 10.0
-
-
-def _report_spikes(report: SourceReport, p, t_s, spikes: list[int], ok: np.ndarray) -> None:
-    for j in spikes:
-        ok[j] = False
-    report.add(
-        f"pressure_pa: {len(spikes)} spike sample(s) from t={t_s[spikes[0]]:.1f} s ({p[spikes[0]]:.1f} Pa) refused",
-        len(spikes),
-    )
-
-
-def baro_altitude(
-    pressure_pa: np.ndarray,
-    temp_c: np.ndarray | None,
-    valid: np.ndarray | None = None,
-    default_temp_c: float = 15.0,
-) -> np.ndarray:
-    """Barometric altitude (m) relative to the first valid sample, NaN where invalid.
-
-    Hypsometric formula layer by layer: dh = (R_d·T̄/g)·ln(p_prev/p) with T̄ the mean of the two
-    measured air temperatures (K), so a warm day stretches the height scale as the real
-    atmosphere does (~0.37 %/K). Only differences matter: the absolute offset and the slow
-    weather drift are the fusion's `baro_offset` state. Temperature gaps are filled from the
-    nearest valid reading (then `default_temp_c`).
-    """
-    p = np.asarray(pressure_pa, float)
-    ok = np.isfinite(p) if valid is None else (np.asarray(valid, bool) & np.isfinite(p))
-    out = np.full(p.shape, np.nan)
-    idx = np.flatnonzero(ok)
-    if idx.size == 0:
-        return out
-    t = _fill_temperature(temp_c, p.shape[0], default_temp_c) + 273.15
-    pv = p[idx]
-    tv = t[idx]
-    tm = 0.5 * (tv[1:] + tv[:-1])
-    dh = (R_DRY * tm / G0) * np.log(pv[:-1] / pv[1:])
-    out[idx] = np.concatenate([[0.0], np.cumsum(dh)])
-    return out
-
-
-def _fill_temperature(temp_c: np.ndarray | None, n: int, default: float) -> np.ndarray:
+def hold_temperature(temp_c: np.ndarray | None, n: int, default: float = 15.0) -> np.ndarray:
+    """Each sample's air temperature: the last valid reading so far (as a live node has it), else `default`."""
     if temp_c is None:
         return np.full(n, default)
-    t = np.asarray(temp_c, float).copy()
+    t = np.asarray(temp_c, float)
     good = np.isfinite(t) & (t >= TEMP_RANGE_C[0]) & (t <= TEMP_RANGE_C[1])
-    if not good.any():
-        return np.full(n, default)
-    i = np.arange(n)
-    return np.interp(i, i[good], t[good])
+    last = np.maximum.accumulate(np.where(good, np.arange(n), -1))
+    return np.where(last >= 0, t[np.maximum(last, 0)], default)
 
 
 # ------------------------------------------------------------------------------------ GNSS
@@ -190,11 +228,73 @@ def gnss_sigma(
     return s
 
 
-def local_xy(lat: np.ndarray, lon: np.ndarray, lat0: float, lon0: float) -> tuple[np.ndarray, np.ndarray]:
-    """East/north metres from (lat0, lon0), equirectangular (exact enough over a city ride)."""
-    x = np.radians(lon - lon0) * EARTH_R * math.cos(math.radians(lat0))
-    y = np.radians(lat - lat0) * EARTH_R
-    return x, y
+class TrackGate:
+    """GNSS fixes consistent with the distance the wheels travelled, one fix at a time: `push(t, lat, lon, d)`.
+
+    A fix more than `slack`·(wheel distance since the last accepted fix) + `margin_m` away from it
+    is a jump (multipath, a cold start in the garage) and refused: sampling the DEM there would
+    draw a cliff. If `confirm` consecutive refused fixes agree with each other, the old anchor
+    was the wrong one and the track re-anchors on the last of them. `confirm` = 10 (10 s at 1 Hz):
+    a multipath excursion holds a constant offset for several seconds, and with 5 the gate took
+    an 8 s, 300 m excursion for the track (DEM-only slope RMSE 0.0177 against 0.0139 with 10).
+    Invalid coordinates (out of range, NaN, "null island" 0/0 of a receiver without a fix) are refused.
+    """
+
+    def __init__(
+        self, margin_m: float = 25.0, slack: float = 1.3, confirm: int = 10, report: SourceReport | None = None
+    ):
+        self.margin_m, self.slack, self.confirm = margin_m, slack, confirm
+        self.report = report if report is not None else SourceReport()
+        self.anchor: tuple[float, float, float] | None = None  # lat, lon, wheel distance of the last accepted fix
+        self.pending: list[tuple[float, float, float, float]] = []  # refused since: lat, lon, distance, t
+        self.refused = 0
+        self.invalid = 0
+        self.jumps = 0  # excursions off the track
+        self.first_jump_t = math.nan
+
+    def push(self, t: float, lat: float, lon: float, dist_m: float) -> bool:
+        """True if the fix is on the track (or re-anchors it)."""
+        if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180) or (
+            lat == 0.0 and lon == 0.0
+        ):
+            self.invalid += 1
+            return False
+        if self.anchor is None or self._near(self.anchor, lat, lon, dist_m):
+            self.anchor = (lat, lon, dist_m)
+            self.pending = []
+            return True
+        if not self.pending:
+            self.jumps += 1
+            if self.jumps == 1:
+                self.first_jump_t = t
+        self.pending.append((lat, lon, dist_m, t))
+        self.refused += 1
+        if len(self.pending) >= self.confirm:
+            p0 = self.pending[0]
+            if all(self._near(p0, q[0], q[1], q[2]) for q in self.pending[1:]):
+                e, n = to_local_m(lat, lon, self.anchor[0], self.anchor[1])
+                self.report.add(
+                    f"GNSS track re-anchored at t={p0[3]:.1f} s ({math.hypot(e, n):.0f} m from the old anchor)", 0
+                )
+                self.refused -= 1
+                self.anchor = (lat, lon, dist_m)
+                self.pending = []
+                return True
+        return False
+
+    def _near(self, ref: tuple[float, ...], lat: float, lon: float, dist_m: float) -> bool:
+        e, n = to_local_m(lat, lon, ref[0], ref[1])
+        return math.hypot(e, n) <= self.slack * (dist_m - ref[2]) + self.margin_m
+
+    def finish(self) -> SourceReport:
+        n_bad = self.refused + self.invalid
+        if n_bad:
+            self.report.add(
+                f"GNSS: {n_bad} fixes refused ({self.jumps} jump(s) off the wheel-odometry track, first at "
+                f"t={self.first_jump_t:.1f} s, or invalid coordinates)",
+                n_bad,
+            )
+        return self.report
 
 
 def gate_track(
@@ -202,65 +302,17 @@ def gate_track(
     lat: np.ndarray,
     lon: np.ndarray,
     dist_m: np.ndarray,
-    pdop: np.ndarray | None = None,
     margin_m: float = 25.0,
-    slack: float = 1.3,
-    confirm: int = 5,
     report: SourceReport | None = None,
 ) -> np.ndarray:
-    """Mask of GNSS fixes consistent with the distance the wheels travelled.
-
-    A fix more than `slack`·(wheel distance since the last accepted fix) + `margin_m` away from it
-    is a jump (multipath, a cold start in the garage) and refused: sampling the DEM there would
-    draw a cliff. If `confirm` consecutive refused fixes agree with each other, the old anchor
-    was the wrong one and the track re-anchors on them.
-    """
-    report = report if report is not None else SourceReport()
+    """`TrackGate` over whole columns: mask of the fixes on the track (NaN rows are no fix: False)."""
+    gate = TrackGate(margin_m, report=report)
     lat = np.asarray(lat, float)
     lon = np.asarray(lon, float)
-    ok = np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90) & (np.abs(lon) <= 180)
-    ok &= ~((lat == 0) & (lon == 0))  # "null island": a receiver without a fix
-    idx = np.flatnonzero(ok)
-    if idx.size == 0:
-        return ok
-    lat0, lon0 = float(lat[idx[0]]), float(lon[idx[0]])
-    x, y = local_xy(lat, lon, lat0, lon0)
-    anchor = idx[0]
-    pending: list[int] = []
-    events = 0
-    first_t = None
-    for i in idx[1:]:
-        allowed = slack * (dist_m[i] - dist_m[anchor]) + margin_m
-        jump = math.hypot(x[i] - x[anchor], y[i] - y[anchor])
-        if jump <= allowed:
-            if pending:
-                events += 1
-                for j in pending:
-                    ok[j] = False
-                pending = []
-            anchor = i
-            continue
-        if first_t is None:
-            first_t = t_s[i]
-        pending.append(i)
-        if len(pending) >= confirm:
-            a = pending[0]
-            span = slack * (dist_m[pending[-1]] - dist_m[a]) + margin_m
-            if all(math.hypot(x[j] - x[a], y[j] - y[a]) <= span for j in pending):
-                report.add(f"GNSS track re-anchored at t={t_s[a]:.1f} s ({jump:.0f} m from the old anchor)", 0)
-                anchor = pending[-1]
-                pending = []
-    if pending:
-        events += 1
-        for j in pending:
-            ok[j] = False
-    n_bad = int(np.isfinite(lat).sum() - ok.sum())
-    if n_bad:
-        report.add(
-            f"GNSS: {n_bad} fixes refused ({events} jump(s) off the wheel-odometry track, first at "
-            f"t={first_t if first_t is not None else float('nan'):.1f} s, or invalid coordinates)",
-            n_bad,
-        )
+    ok = np.zeros(len(lat), bool)
+    for i in np.flatnonzero(np.isfinite(lat) | np.isfinite(lon)):
+        ok[i] = gate.push(float(t_s[i]), float(lat[i]), float(lon[i]), float(dist_m[i]))
+    gate.finish()
     return ok
 
 
@@ -290,56 +342,8 @@ def read_gpx(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return a[:, 0], a[:, 1], a[:, 2]
 
 
-def match_profile(
-    lat: np.ndarray,
-    lon: np.ndarray,
-    dist_m: np.ndarray,
-    prof_lat: np.ndarray,
-    prof_lon: np.ndarray,
-    prof_ele: np.ndarray,
-    window_m: float = 150.0,
-    max_offset_m: float = 30.0,
-) -> np.ndarray:
-    """Profile elevation at each track sample: nearest profile segment, searched along distance.
-
-    Searching only within `window_m` of the expected position along the profile (wheel distance,
-    scaled to the profile's length) keeps an out-and-back ride from matching the other leg of a
-    looping profile. Samples farther than `max_offset_m` from the profile get NaN.
-    """
-    n = len(lat)
-    out = np.full(n, np.nan)
-    good = np.isfinite(lat) & np.isfinite(lon)
-    pg = np.isfinite(prof_lat) & np.isfinite(prof_lon) & np.isfinite(prof_ele)
-    if not good.any() or pg.sum() < 2:
-        return out
-    plat, plon, pele = prof_lat[pg], prof_lon[pg], prof_ele[pg]
-    lat0, lon0 = float(plat[0]), float(plon[0])
-    px, py = local_xy(plat, plon, lat0, lon0)
-    seg = np.hypot(np.diff(px), np.diff(py))
-    pd = np.concatenate([[0.0], np.cumsum(seg)])
-    tx, ty = local_xy(lat, lon, lat0, lon0)
-    dmax = float(np.nanmax(dist_m)) if np.isfinite(dist_m).any() else 0.0
-    scale = pd[-1] / dmax if dmax > 0 else 1.0
-    for i in np.flatnonzero(good):
-        expect = dist_m[i] * scale
-        cand = np.flatnonzero((pd[:-1] <= expect + window_m) & (pd[1:] >= expect - window_m))
-        if cand.size == 0:
-            cand = np.arange(len(seg))
-        ax, ay = px[cand], py[cand]
-        bx, by = px[cand + 1], py[cand + 1]
-        vx, vy = bx - ax, by - ay
-        L2 = np.maximum(vx * vx + vy * vy, 1e-9)
-        u = np.clip(((tx[i] - ax) * vx + (ty[i] - ay) * vy) / L2, 0.0, 1.0)
-        d2 = (ax + u * vx - tx[i]) ** 2 + (ay + u * vy - ty[i]) ** 2
-        k = int(np.argmin(d2))
-        if d2[k] <= max_offset_m**2:
-            c = cand[k]
-            out[i] = pele[c] + u[k] * (pele[c + 1] - pele[c])
-    return out
-
-
 class ProfileTracker:
-    """Online twin of `match_profile`: follows the ride along an outside profile fix by fix.
+    """An outside profile's elevation at each GNSS fix, following the ride along the profile fix by fix.
 
     The first fix searches the whole profile; later ones only within `window_m` of the last
     matched position plus the distance travelled since, so an out-and-back profile does not jump
@@ -353,7 +357,7 @@ class ProfileTracker:
         if ok.sum() < 2:
             raise BiroInputError("outside profile: fewer than two points with lat, lon and ele")
         self.lat0, self.lon0 = float(lat[ok][0]), float(lon[ok][0])
-        self.px, self.py = local_xy(lat[ok], lon[ok], self.lat0, self.lon0)
+        self.px, self.py = to_local_m(lat[ok], lon[ok], self.lat0, self.lon0)
         self.ele = np.asarray(ele[ok], float)
         self.pd = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(self.px), np.diff(self.py)))])
         self.window_m = window_m
@@ -363,7 +367,7 @@ class ProfileTracker:
 
     def match(self, lat: float, lon: float, dist_m: float) -> float:
         """Profile elevation (m) at the fix, NaN if no segment within max_offset_m."""
-        tx, ty = local_xy(np.array([lat]), np.array([lon]), self.lat0, self.lon0)
+        tx, ty = to_local_m(np.array([lat]), np.array([lon]), self.lat0, self.lon0)
         if self.pos is None:
             cand = np.arange(len(self.pd) - 1)
         else:

@@ -15,14 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from biro_core.atmosphere import G0
-from biro_elevation.sources import EARTH_R
+from biro_core.atmosphere import G0, ISA_LAPSE_K_PER_M, ZERO_C_K, pressure_isa
+from biro_core.geo import from_local_m
 
 # A ~3 km route north-east of the Bayreuth reference point (49.949784, 11.57517): (heading °, metres).
 BAYREUTH_START = (49.9498, 11.5752)
 BAYREUTH_LEGS = ((30.0, 1200.0), (60.0, 1000.0), (100.0, 800.0))
-ISA_LAPSE = 0.0065  # K/m
-ISA_EXP = G0 * 0.0289644 / (8.31446 * ISA_LAPSE)  # g·M/(R·L) = 5.2559
 
 
 @dataclass
@@ -39,7 +37,6 @@ class VirtualDrive:
 def route_points(start=BAYREUTH_START, legs=BAYREUTH_LEGS, step_m: float = 0.5):
     """(x along the route in m, lat, lon) every step_m along a polyline of (heading, length) legs."""
     lat0, lon0 = start
-    k = math.cos(math.radians(lat0))
     pts_e, pts_n = [0.0], [0.0]
     for head, length in legs:
         pts_e.append(pts_e[-1] + length * math.sin(math.radians(head)))
@@ -49,8 +46,7 @@ def route_points(start=BAYREUTH_START, legs=BAYREUTH_LEGS, step_m: float = 0.5):
     x = np.arange(0.0, cum[-1], step_m)
     e = np.interp(x, cum, pts_e)
     nn = np.interp(x, cum, pts_n)
-    lat = lat0 + np.degrees(nn / EARTH_R)
-    lon = lon0 + np.degrees(e / (EARTH_R * k))
+    lat, lon = from_local_m(e, nn, lat0, lon0)
     return x, lat, lon
 
 
@@ -144,10 +140,10 @@ def virtual_drive(
     lon = np.interp(x, xr, lon_r)
 
     # barometer (ISA lapse-rate atmosphere, BME280 errors) and thermometer
-    T = 8.0 + 1.5 * t_s / t_s[-1] - ISA_LAPSE * (h - h[0])  # °C, warming slowly, colder uphill
+    T = 8.0 + 1.5 * t_s / t_s[-1] - ISA_LAPSE_K_PER_M * (h - h[0])  # °C, warming slowly, colder uphill
     p_sl = 101_325.0 - drift_pa_per_h * t_s / 3600.0 + np.cumsum(rng.standard_normal(n)) * 0.02
-    T_sl = T + 273.15 + ISA_LAPSE * h
-    p_true = p_sl * (1 - ISA_LAPSE * h / T_sl) ** ISA_EXP
+    T_sl = T + ZERO_C_K + ISA_LAPSE_K_PER_M * h
+    p_true = pressure_isa(h, T_sl, p_sl)
     pressure = p_true + rng.normal(0, 0.2, n) + temp_coeff_pa_per_k * (T - T[0])
     temp_meas = np.round(T + rng.normal(0, 0.05, n), 2)
 
@@ -166,8 +162,7 @@ def virtual_drive(
     nn = _gauss_markov(rng, n, dt, sig_h, 40.0)
     vv = _gauss_markov(rng, n, dt, sig_v, 40.0)
     garage_err = in_garage * 25.0 * np.sin(t_s / 7.0)  # the "randomly changing curve" of Fig. 9
-    lat_g = lat + np.degrees((nn + garage_err) / EARTH_R)
-    lon_g = lon + np.degrees(en / (EARTH_R * math.cos(math.radians(lat[0]))))
+    lat_g, lon_g = from_local_m(en, nn + garage_err, lat, lon)
     alt_g = h + vv + 2.0 * garage_err
     nofix = (t_s < 40.0) | (t_s > t_s[-1] - 15.0)
     for arr in (lat_g, lon_g, alt_g, pdop):
@@ -200,7 +195,7 @@ def virtual_drive(
 
 
 def grade_energy_uphill(
-    slope: np.ndarray, speed: np.ndarray, t_s: np.ndarray, mass_kg: float, g: float = 9.81
+    slope: np.ndarray, speed: np.ndarray, t_s: np.ndarray, mass_kg: float, g: float = G0
 ) -> float:
     """∫ m·g·sin α·v dt over the uphill parts only (J): the energy lifted against gravity.
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from elevation_helpers import real_data_dir, write_hgt
 
+from biro_core.atmosphere import G0, ISA_LAPSE_K_PER_M, R_DRY_AIR, ZERO_C_K, pressure_isa
 from biro_elevation import fusion as F
 from biro_elevation import sources as S
 from biro_elevation.dem import DemSource
-from biro_elevation.virtual import ISA_EXP, ISA_LAPSE, grade_energy_uphill, route_points, virtual_drive
+from biro_elevation.virtual import grade_energy_uphill, route_points, virtual_drive
 
 MASS = 449.0  # Biro + 80 kg crew
 
@@ -17,8 +18,7 @@ MASS = 449.0  # Biro + 80 kg crew
 def isa(h, t_sl_c=12.0, p_sl=101_325.0):
     """ISA lapse-rate atmosphere (pressure Pa, air temperature °C at h): the estimator uses the
     different isothermal-layer formula with the measured temperature."""
-    t_sl = t_sl_c + 273.15
-    return p_sl * (1 - ISA_LAPSE * h / t_sl) ** ISA_EXP, t_sl_c - ISA_LAPSE * h
+    return pressure_isa(h, t_sl_c + ZERO_C_K, p_sl), t_sl_c - ISA_LAPSE_K_PER_M * h
 
 
 def straight_ride(
@@ -51,8 +51,8 @@ def straight_ride(
 def test_hypsometric_recovers_isothermal_heights():
     h = np.linspace(0, 500, 51)
     T = 5.0
-    p = 100_000.0 * np.exp(-S.G0 * h / (S.R_DRY * (T + 273.15)))
-    z = S.baro_altitude(p, np.full_like(h, T))
+    p = 100_000.0 * np.exp(-G0 * h / (R_DRY_AIR * (T + ZERO_C_K)))
+    z = S.baro_altitude(p, np.full_like(h, T), np.arange(len(h)))
     assert np.max(np.abs(z - h)) < 1e-6
 
 
@@ -60,9 +60,10 @@ def test_temperature_compensation_matters():
     """A 30 °C day stretches the height scale ~+9 % against 5 °C: the formula must use T."""
     h = np.linspace(0, 100, 11)
     for T in (5.0, 30.0):
-        p = 100_000.0 * np.exp(-S.G0 * h / (S.R_DRY * (T + 273.15)))
-        assert S.baro_altitude(p, np.full_like(h, T))[-1] == pytest.approx(100.0, abs=1e-6)
-        wrong = S.baro_altitude(p, np.full_like(h, 15.0))[-1]
+        p = 100_000.0 * np.exp(-G0 * h / (R_DRY_AIR * (T + ZERO_C_K)))
+        t = np.arange(len(h))
+        assert S.baro_altitude(p, np.full_like(h, T), t)[-1] == pytest.approx(100.0, abs=1e-6)
+        wrong = S.baro_altitude(p, np.full_like(h, 15.0), t)[-1]
         assert abs(wrong - 100.0) > 3.0
 
 
@@ -279,7 +280,10 @@ def test_outside_profile_matched_from_gpx(tmp_path, bayreuth, drive):
     c = vd.columns
     ok = S.gate_track(c["t_s"], c["lat_deg"], c["lon_deg"], vd.truth_distance_m)
     lat_t = np.where(ok, c["lat_deg"], np.nan)
-    prof = S.match_profile(lat_t, c["lon_deg"], vd.truth_distance_m, la, lo, el)
+    tracker = S.ProfileTracker(la, lo, el)
+    prof = np.full(len(lat_t), np.nan)
+    for i in np.flatnonzero(np.isfinite(lat_t)):
+        prof[i] = tracker.match(lat_t[i], c["lon_deg"][i], vd.truth_distance_m[i])
     got = np.isfinite(prof)
     err = prof[got] - vd.truth_altitude_m[got]
     print(f"profile matched at {got.sum()} fixes, RMSE {np.sqrt(np.mean(err**2)):.2f} m")
@@ -311,7 +315,7 @@ def test_online_filter_class_matches_fuse_ride_forward():
     cols, _h, _x = straight_ride(slope=0.03, length=300.0)
     ref = F.fuse_ride(cols, None, smooth=False)
     f = F.ElevationFilter(absolute=False)
-    z = S.baro_altitude(cols["pressure_pa"], cols["ambient_temp_c"])
+    z = S.baro_altitude(cols["pressure_pa"], cols["ambient_temp_c"], cols["t_s"])
     t, v = cols["t_s"], cols["speed_mps"]
     out = []
     for i in range(len(t)):
@@ -380,7 +384,9 @@ def test_coarse_pressure_resolution_is_not_called_frozen():
     assert runs.max() > 30  # the data holds runs longer than frozen_s = 3 s at 10 Hz
     ok = S.check_pressure(p, cols["t_s"], frozen_s=3.0, report=(rep := S.SourceReport()))
     assert not any("frozen" in m for m in rep.messages), rep.messages
-    assert ok.all()
+    changed = np.r_[True, np.diff(p) != 0]
+    assert ok[changed].all()  # every new value used; a repeat carries no news (held or not) and is not fused twice
+    assert not ok[~changed].any()
     frozen = p.copy()
     frozen[100:] = frozen[100]  # then it really freezes for 30 s
     rep2 = S.SourceReport()
@@ -423,7 +429,7 @@ def test_accelerometer_slope_is_zero_for_a_flat_road_under_acceleration():
     z = F.accel_slope(t, v, a, F.FusionConfig())
     assert np.nanmax(np.abs(z[20:-20])) < 2e-3
     # on a 4 % road the same swings give 4 %
-    z = F.accel_slope(t, v, a + 9.80665 * np.sin(np.arctan(0.04)), F.FusionConfig())
+    z = F.accel_slope(t, v, a + G0 * np.sin(np.arctan(0.04)), F.FusionConfig())
     assert abs(np.nanmedian(z) - np.sin(np.arctan(0.04))) < 1e-3
     # standing: no slope from the accelerometer at all
     assert np.isnan(F.accel_slope(t, np.zeros_like(t), a, F.FusionConfig())).all()
