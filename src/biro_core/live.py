@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from biro_core.atmosphere import air_density
-from biro_core.effects import RideState
+from biro_core.effects import G, RideState
 from biro_core.model import Model
 from biro_core.ops import SCALAR
 from biro_core.ride import SPEED_WINDOW_S
@@ -199,7 +199,7 @@ class LiveEstimator:
         p_ideal = float(bat.ideal_power_w)
         grade_std = 0.0
         if "grade" in pt.forces and math.isfinite(s.slope_std):
-            grade_std = float(pt.mass_kg) * 9.81 * s.slope_std * speed  # |d(m g sin α v)/dα| · σ
+            grade_std = float(pt.mass_kg) * G * s.slope_std * speed  # |d(m g sin α v)/dα| · σ
         if self._prev is not None:
             t0, p_meas0, p_mod0, eff0, v0, pid0 = self._prev
             dt = s.t - t0
