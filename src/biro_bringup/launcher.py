@@ -39,7 +39,7 @@ from typing import Any
 
 import yaml
 
-from biro_core.errors import BiroInputError
+from biro_core.errors import BiroInputError, printable, read_utf8
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 DEFAULT_GRAPH = CONFIG_DIR / "graph.yaml"
@@ -102,6 +102,16 @@ def _ros_value(value: Any) -> str:
     return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
 
 
+def _read_yaml(path: Path, what: str) -> Any:
+    """A UTF-8 YAML file (errors.read_utf8: missing, binary, latin-1 refused in one line), parsed."""
+    text = read_utf8(path, what)
+    try:
+        return yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise BiroInputError(f"{printable(path, limit=200)}: not valid YAML "
+                             f"({printable(str(exc).splitlines()[0], limit=120)})") from None
+
+
 def _num(section: dict, key: str, default: float, where: str, lo: float = 0.0) -> float:
     value = section.get(key, default)
     if isinstance(value, bool) or not isinstance(value, int | float) or value < lo:
@@ -112,12 +122,7 @@ def _num(section: dict, key: str, default: float, where: str, lo: float = 0.0) -
 def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -> GraphConfig:
     """Read and check a launch YAML; `override` (the biro_launch section of --params) wins."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except OSError as exc:
-        raise BiroInputError(f"{path}: cannot read launch file ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise BiroInputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    data = _read_yaml(path, "launch file")
     if not isinstance(data, dict):
         raise BiroInputError(f"{path}: launch file must be a mapping with 'nodes'")
     for key, value in (override or {}).items():
@@ -207,12 +212,7 @@ def split_params_file(path: str | Path, workdir: Path) -> tuple[Path | None, dic
     plus an optional `biro_launch:` section overriding the graph YAML. Returns the ROS part as a
     file (None when empty) and the launch section."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except OSError as exc:
-        raise BiroInputError(f"{path}: cannot read parameter file ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise BiroInputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    data = _read_yaml(path, "parameter file")
     if not isinstance(data, dict):
         raise BiroInputError(f"{path}: a parameter file must be a mapping of node names")
     launch = data.pop(LAUNCH_SECTION, None) or {}

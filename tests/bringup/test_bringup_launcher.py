@@ -148,6 +148,22 @@ def test_bad_launch_yaml_names_file_and_entry(tmp_path: Path) -> None:
         plan(load_graph(), replay=tmp_path / "missing.log", available=lambda m: True)
 
 
+def test_non_utf8_binary_or_missing_yaml_is_one_line_without_control_bytes(tmp_path: Path) -> None:
+    from biro_bringup.launcher import split_params_file
+
+    cases = {"latin.yaml": "a: caf\xe9\n".encode("latin-1"), "bin.yaml": b"\x00\x01\x1b[31mred",
+             "ctl.yaml": b"nodes: [\x1b[2J\n", "missing.yaml": None}
+    for name, data in cases.items():
+        f = tmp_path / name
+        if data is not None:
+            f.write_bytes(data)
+        for read in (load_graph, lambda q: split_params_file(q, tmp_path)):
+            with pytest.raises(BiroInputError) as exc:
+                read(f)
+            msg = str(exc.value)
+            assert name in msg and "\n" not in msg and not any(ord(c) < 32 for c in msg), msg
+
+
 def test_params_override_widens_discovery_on_purpose(tmp_path: Path) -> None:
     from biro_bringup.launcher import child_environment, split_params_file
 
