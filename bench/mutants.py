@@ -131,7 +131,8 @@ def run_tests(src: Path, tests: list[str], timeout_s: float) -> tuple[str, str, 
     m = re.search(r"^(?:FAILED|ERROR) (\S+)", out, re.M)
     if proc.returncode == 0:
         return "survived", "", secs, out[-300:]
-    return "killed", m.group(1) if m else f"(pytest exit {proc.returncode})", secs, out[-800:]
+    why = re.search(r"^>\s+(assert .*)$", out, re.M)  # the failing assertion's source line
+    return "killed", m.group(1) if m else f"(pytest exit {proc.returncode})", secs, why.group(1)[:110] if why else ""
 
 
 def check_shadowing(src: Path) -> None:
@@ -182,8 +183,10 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             tests = args.tests or m.tests
             print(f"[{i}/{len(chosen)}] {m.name} ({m.what}) ...", flush=True)
-            status, first, secs, _tail = run_tests(work / "src", tests, args.timeout)
+            status, first, secs, why = run_tests(work / "src", tests, args.timeout)
             print(f"[{i}/{len(chosen)}] {m.name}: {status} {first} ({secs:.0f} s)", flush=True)
+            if status == "killed" and why:
+                print(f"        {why}", flush=True)
             rows.append((m.name, m.kind, status, first, secs))
             shutil.rmtree(work, ignore_errors=True)
     print()

@@ -127,7 +127,7 @@ def test_replayed_graph_matches_offline_evaluation(ride_log, tmp_path):
     assert last.modeled_energy_j == pytest.approx(e_model, rel=0.005)
     # not the same code: the battery's own frames, and the contract's physics written again
     assert last.measured_energy_j == pytest.approx(e_frames, rel=0.005)
-    assert last.modeled_energy_j == pytest.approx(e_ref, rel=0.01)
+    assert last.modeled_energy_j == pytest.approx(e_ref, rel=0.005)  # measured 0.13 %; rolling x 1.05 is 3 %
 
 
 def _children(pid: int) -> dict[int, str]:
