@@ -11,6 +11,7 @@ in this process's pytest and in every `python -m biro_core.cli` the tests start.
     .venv/bin/python bench/mutants.py                    # all mutants, each on its own tests
     .venv/bin/python bench/mutants.py --only grade_sign,any_fold --timeout 300
     .venv/bin/python bench/mutants.py --tests tests/diagnose   # every mutant against tests/diagnose only
+    .venv/bin/python bench/mutants.py --matrix --no-baseline   # each test file alone: which ones catch what
     .venv/bin/python bench/mutants.py --list
 
 Exit status 0 when the baseline passes and no mutant of kind physics, sign or gate survives.
@@ -151,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=240.0, help="seconds per mutant (default 240)")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
     ap.add_argument("--no-baseline", action="store_true", help="skip the baseline run")
+    ap.add_argument("--matrix", action="store_true",
+                    help="run each test file on its own for every mutant: which files catch which mutant")
     args = ap.parse_args(argv)
     chosen = [m for m in MUTANTS if not args.only or m.name in args.only.split(",")]
     if args.list:
@@ -158,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{m.name:26s} {m.kind:8s} {m.path:34s} {m.what}")
         return 0
     rows: list[tuple[str, str, str, str, float]] = []
+    matrix: list[tuple[str, str, dict[str, str]]] = []
     with tempfile.TemporaryDirectory(prefix="biro-mutants-") as tmp:
         base_dir = Path(tmp) / "baseline"
         src = copy_src(base_dir)
@@ -182,6 +186,15 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append((m.name, m.kind, "not-applied", str(exc), 0.0))
                 continue
             tests = args.tests or m.tests
+            if args.matrix:
+                cells = []
+                for path in tests:
+                    status, first, secs, _why = run_tests(work / "src", [path], args.timeout)
+                    cells.append("K" if status == "killed" else status[0].upper())
+                    print(f"[{i}/{len(chosen)}] {m.name} x {path}: {status} {first} ({secs:.0f} s)", flush=True)
+                matrix.append((m.name, m.kind, dict(zip(tests, cells))))
+                shutil.rmtree(work, ignore_errors=True)
+                continue
             print(f"[{i}/{len(chosen)}] {m.name} ({m.what}) ...", flush=True)
             status, first, secs, why = run_tests(work / "src", tests, args.timeout)
             print(f"[{i}/{len(chosen)}] {m.name}: {status} {first} ({secs:.0f} s)", flush=True)
@@ -189,6 +202,14 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"        {why}", flush=True)
             rows.append((m.name, m.kind, status, first, secs))
             shutil.rmtree(work, ignore_errors=True)
+    if args.matrix:
+        files = list(dict.fromkeys(f for _n, _k, c in matrix for f in c))
+        print("\nK = killed by that file alone, S = survived it, T = timeout, - = not run")
+        print(f"| {'mutant':26s} | " + " | ".join(Path(f).stem for f in files) + " |")
+        print("|---|" + "---|" * len(files))
+        for name, _kind, cells in matrix:
+            print(f"| {name:26s} | " + " | ".join(cells.get(f, "-") for f in files) + " |")
+        return 0
     print()
     print(f"| {'mutant':26s} | {'kind':7s} | {'result':11s} | first failing test | s |")
     print(f"|{'-' * 28}|{'-' * 9}|{'-' * 13}|---|---|")
