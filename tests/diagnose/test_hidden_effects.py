@@ -1,4 +1,9 @@
-"""Each hidden effect of the virtual car comes out as the top significant candidate, with its value."""
+"""Each hidden effect of the virtual car comes out as the top significant candidate, with its value.
+
+These rides come from `biro simulate`'s virtual car (the same `Model`, through the driver and the
+sensor-noise model): they test the whole path on realistic signals, but cannot see a wrong factor
+or sign that the Model shares with itself. test_reference_rides.py makes its rides from the contract
+written again (tests/reference_physics.py) and gives each significance gate a ride of its own."""
 
 import numpy as np
 import pytest
