@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default="", help="comma-separated mutant names (default: all)")
     ap.add_argument("--tests", nargs="+", default=None, help="run these test paths for every mutant")
     ap.add_argument("--timeout", type=float, default=240.0, help="seconds per mutant (default 240)")
-    ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--list", action="store_true", help="list the mutants (and whether each applies) and exit")
     ap.add_argument("--no-baseline", action="store_true", help="skip the baseline run")
     ap.add_argument("--matrix", action="store_true",
                     help="run each test file on its own for every mutant: which files catch which mutant")
@@ -158,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [m for m in MUTANTS if not args.only or m.name in args.only.split(",")]
     if args.list:
         for m in MUTANTS:
-            print(f"{m.name:26s} {m.kind:8s} {m.path:34s} {m.what}")
+            found = len(re.findall(m.pattern, (ROOT / m.path).read_text(encoding="utf-8")))
+            print(f"{m.name:26s} {m.kind:8s} {m.path:34s} {'ok' if found == 1 else f'PATTERN x{found}':12s} {m.what}")
         return 0
     rows: list[tuple[str, str, str, str, float]] = []
     matrix: list[tuple[str, str, dict[str, str]]] = []
