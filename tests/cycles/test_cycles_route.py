@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
-import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -30,18 +30,6 @@ from biro_core.route import (
     total_climb_m,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _cycles_dir() -> Path:
-    env = os.environ.get("BIRO_REAL_DATA")
-    base = Path(env) if env else ROOT.parent / "shared" / "data"
-    d = base / "drive_cycles"
-    if not d.is_dir():
-        pytest.skip(f"real data absent: set BIRO_REAL_DATA (looked in {d})")
-    return d
-
-
 # --- ECE-15 ---------------------------------------------------------------------------------
 
 
@@ -59,8 +47,8 @@ def test_ece15_definition_duration_distance_and_accelerations() -> None:
     assert 60 <= idle <= 60 + 3  # + the last sample of each deceleration
 
 
-def test_ece15_against_fastsim_nedc_urban_sample_by_sample() -> None:
-    path = _cycles_dir() / "nedc_urban.csv"
+def test_ece15_against_fastsim_nedc_urban_sample_by_sample(real_data: Callable[[str], Path]) -> None:
+    path = real_data("drive_cycles/nedc_urban.csv")
     rows = list(csv.DictReader(path.open()))
     ref = np.array([float(r["cycMps"]) for r in rows])
     assert ref.size == 4 * 195
