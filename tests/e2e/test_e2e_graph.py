@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biro_core.diagnose import terminal_power
 from biro_core.model import Model
+from biro_core.residuals import terminal_power
 from biro_core.ride import load_ride, prepare_ride
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
