@@ -379,8 +379,7 @@ def _has_absolute_source(smp: _RideSamples, dem: DemSource | None, cfg: FusionCo
 
 
 def _run(step: FusionStep, smp: _RideSamples) -> _Trace:
-    """Feed every row's samples to the step, in the node's order: profile, fix (profile, DEM, GNSS),
-    barometer, accelerometer; keep the state of each row that moved the filter."""
+    """Feed every row's samples to the step (`_feed_row`); keep the state of each row that moved the filter."""
     n = len(smp.t)
     cand = smp.fix.copy()
     for col in (smp.pressure, smp.profile, smp.accel):
@@ -393,44 +392,66 @@ def _run(step: FusionStep, smp: _RideSamples) -> _Trace:
     rows = np.zeros(k, int)
     mask = np.zeros(n, np.uint8)
     offered = {src: np.full(n, np.nan) for src in SOURCE_NAMES}
-    lists = {
-        name: (col.tolist() if col is not None else None)
-        for name, col in (
-            ("p", smp.pressure), ("e", smp.profile), ("a", smp.accel), ("lat", smp.lat), ("lon", smp.lon),
-            ("alt", smp.alt),
-        )
-    }
-    tl, dl, temp, pdop, fix = smp.t.tolist(), smp.dist.tolist(), smp.temp_c.tolist(), smp.pdop.tolist(), smp.fix
-    p, e, a = lists["p"], lists["e"], lists["a"]
-    nan = float("nan")
+    row = _RowLists.of(smp)
     m = 0
     for i in idx.tolist():
-        ti, di = tl[i], dl[i]
         changes, predicts = step.changes, step.predicts
         step.offered, step.accepted = {}, 0
-        if e is not None and e[i] == e[i]:
-            step.profile_value(ti, di, e[i])
-        if fix[i]:
-            la = lists["lat"][i] if lists["lat"] is not None else nan
-            lo = lists["lon"][i] if lists["lon"] is not None else nan
-            al = lists["alt"][i] if lists["alt"] is not None else nan
-            step.fix(ti, di, la, lo, al, pdop[i])
-        if p is not None and p[i] == p[i]:
-            step.temperature(temp[i])
-            step.pressure(ti, di, p[i])
-        if a is not None and a[i] == a[i]:
-            step.accel(ti, di, a[i])
+        _feed_row(step, row, i)
         for src, z in step.offered.items():
             offered[src][i] = z
         mask[i] = step.accepted
         if step.changes > changes and step.f.initialized:
             rows[m] = i
             X[m], P[m] = step.f.kf.x, step.f.kf.P
-            if step.predicts > predicts:
+            if step.predicts > predicts:  # else the identity: the row only updated
                 F[m], Q[m] = step.f.last_F, step.f.last_Q
             m += 1
-    meas = _measurements(offered, smp)
-    return _Trace(rows[:m], X[:m], P[:m], F[:m], Q[:m], mask, meas)
+    return _Trace(rows[:m], X[:m], P[:m], F[:m], Q[:m], mask, _measurements(offered, smp))
+
+
+@dataclass
+class _RowLists:
+    """The samples as Python lists (row access in the loop is ten times faster than numpy's)."""
+
+    t: list
+    d: list
+    temp: list
+    pdop: list
+    fix: list
+    p: list | None
+    e: list | None
+    a: list | None
+    lat: list
+    lon: list
+    alt: list
+
+    @classmethod
+    def of(cls, smp: _RideSamples) -> _RowLists:
+        nan = [float("nan")] * len(smp.t)
+
+        def lst(col):
+            return col.tolist() if col is not None else None
+
+        return cls(
+            smp.t.tolist(), smp.dist.tolist(), smp.temp_c.tolist(), smp.pdop.tolist(), smp.fix.tolist(),
+            lst(smp.pressure), lst(smp.profile), lst(smp.accel),
+            lst(smp.lat) or nan, lst(smp.lon) or nan, lst(smp.alt) or nan,
+        )
+
+
+def _feed_row(step: FusionStep, r: _RowLists, i: int) -> None:
+    """One row in the order the node meets it: profile, fix (profile, DEM, GNSS), barometer, accelerometer."""
+    t, d = r.t[i], r.d[i]
+    if r.e is not None and r.e[i] == r.e[i]:
+        step.profile_value(t, d, r.e[i])
+    if r.fix[i]:
+        step.fix(t, d, r.lat[i], r.lon[i], r.alt[i], r.pdop[i])
+    if r.p is not None and r.p[i] == r.p[i]:
+        step.temperature(r.temp[i])
+        step.pressure(t, d, r.p[i])
+    if r.a is not None and r.a[i] == r.a[i]:
+        step.accel(t, d, r.a[i])
 
 
 def _measurements(offered: dict[int, np.ndarray], smp: _RideSamples) -> dict[str, np.ndarray]:
@@ -450,31 +471,42 @@ def _step_warnings(step: FusionStep, smp: _RideSamples, dem: DemSource | None, s
     """What the step refused or could not use, source by source, with the time it began."""
     out = list(step.track.finish().messages) if smp.fix.any() and smp.lat is not None else []
     out.extend(step.baro.finish().messages)
-    tally = step.fixes
-    on_track = step.track.anchor is not None
     if dem is not None:
-        if not on_track:
-            out.append("DEM given but the ride has no usable lat_deg/lon_deg: DEM unused")
-        elif tally.dem_missing:
-            out.append(
-                f"DEM: {tally.dem_missing} track points without height ({', '.join(sorted(tally.dem_kinds))}; "
-                f"tiles {', '.join(sorted(tally.dem_tiles)[:6])}) from t={tally.dem_first_t:.1f} s"
-            )
-        out.extend(f"DEM: {m}" for m in dem.issues[seen:])
+        out.extend(_dem_warnings(step, dem, seen))
+    tally = step.fixes
     if tally.gnss_refused:
         out.append(
             f"GNSS: {tally.gnss_refused} altitudes refused (pDOP > {step.cfg.gnss_max_pdop:g} or "
             f"off-track fix), first at t={tally.gnss_first_t:.1f} s"
         )
     if gpx and step.profile is not None:
-        if not on_track:
-            out.append("outside profile given but the ride has no usable GNSS track to match it: unused")
-        elif not tally.profile_matched:
-            out.append("outside profile: no point within reach of the GNSS track, unused")
-        elif tally.profile_unmatched:
-            out.append(f"outside profile: {tally.profile_unmatched} fixes farther than 30 m from it, unmatched")
+        out.extend(_profile_warnings(step))
     out.extend(step.events())
     return out
+
+
+def _dem_warnings(step: FusionStep, dem: DemSource, seen: int) -> list[str]:
+    tally = step.fixes
+    if step.track.anchor is None:
+        return ["DEM given but the ride has no usable lat_deg/lon_deg: DEM unused"]
+    out = []
+    if tally.dem_missing:
+        out.append(
+            f"DEM: {tally.dem_missing} track points without height ({', '.join(sorted(tally.dem_kinds))}; "
+            f"tiles {', '.join(sorted(tally.dem_tiles)[:6])}) from t={tally.dem_first_t:.1f} s"
+        )
+    return out + [f"DEM: {m}" for m in dem.issues[seen:]]
+
+
+def _profile_warnings(step: FusionStep) -> list[str]:
+    tally = step.fixes
+    if step.track.anchor is None:
+        return ["outside profile given but the ride has no usable GNSS track to match it: unused"]
+    if not tally.profile_matched:
+        return ["outside profile: no point within reach of the GNSS track, unused"]
+    if tally.profile_unmatched:
+        return [f"outside profile: {tally.profile_unmatched} fixes farther than 30 m from it, unmatched"]
+    return []
 
 
 def _per_row(trace: _Trace, dist: np.ndarray, used: list[str], warnings: list[str]) -> ElevationResult:
