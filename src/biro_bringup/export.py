@@ -64,9 +64,11 @@ BAG_SUFFIXES = (".mcap", ".db3")
 
 def _bag_dir(path: Path) -> Path:
     """The bag directory of a bag path (the directory, or the directory of its .mcap / .db3 file)."""
+    where = printable(path, 200)  # the path as given, in every message
     if path.is_file() and path.suffix.lower() in BAG_SUFFIXES:
+        if not (path.parent / "metadata.yaml").is_file():
+            raise BiroInputError(f"{where}: not a rosbag2 bag (no metadata.yaml beside it)")
         path = path.parent
-    where = printable(path, 200)
     if not path.exists():
         raise BiroInputError(f"{where}: no such bag")
     if not (path / "metadata.yaml").is_file():

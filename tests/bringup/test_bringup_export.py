@@ -135,3 +135,50 @@ def test_export_bad_input_exit_2(tmp_path: Path) -> None:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, r.stderr
         assert str(bag) in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_load_ride_opens_a_bag_by_its_directory_and_by_its_mcap(tmp_path: Path) -> None:
+    """Every command opens a RIDE through biro_core.ride.load_ride; the bag reader is biro_bringup's plugin."""
+    from biro_core.ride import load_ride
+
+    bag = make_bag(tmp_path / "rides", seconds=4.0)
+    mcaps = sorted(bag.glob("*.mcap"))
+    assert len(mcaps) == 1
+    by_dir, by_mcap = load_ride(bag), load_ride(mcaps[0])
+    for tel in (by_dir, by_mcap):
+        assert len(tel) == 199  # 200 motor rows less the one before the first battery message
+        j = np.arange(199)
+        assert np.allclose(tel.columns["speed_mps"], _speed((j + 1) * 0.02), atol=1e-3)
+        assert np.allclose(tel.columns["battery_current_a"], 10.0 + 0.1 * j, atol=0.006)  # + discharging
+        assert tel.meta["crew_mass_kg"] == "155"
+    assert by_dir.columns.keys() == by_mcap.columns.keys()
+
+
+def test_load_ride_refuses_what_is_no_bag_in_one_line(tmp_path: Path) -> None:
+    from biro_core.errors import BiroInputError
+    from biro_core.ride import load_ride
+
+    bag = make_bag(tmp_path / "rides", seconds=2.0)
+    mcap = next(bag.glob("*.mcap"))
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes())
+    (cut / mcap.name).write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2 + 7])  # cut inside a record
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    (lone / "ride.mcap").write_bytes(mcap.read_bytes())  # an .mcap without its metadata.yaml
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases = {
+        tmp_path / "rides": "give one of the bags in it: " + bag.name,  # the folder the recorder writes into
+        empty: "not a rosbag2 bag (no metadata.yaml)",
+        lone / "ride.mcap": "not a rosbag2 bag (no metadata.yaml beside it)",
+        cut: "cannot read the bag",
+        tmp_path / "missing.mcap": "no such file or directory",
+    }
+    for path, why in cases.items():
+        with pytest.raises(BiroInputError) as err:
+            load_ride(path)
+        msg = str(err.value)
+        assert why in msg and str(path.name) in msg, msg
+        assert "\n" not in msg and msg.isprintable(), msg
