@@ -64,3 +64,10 @@ def test_motor_pairs_and_survives_a_dead_side() -> None:
         20.0 * WHEEL_RADIUS_M)
     stamps = [t for t, _ in out]
     assert stamps == sorted(stamps)
+
+
+def test_the_wheel_radius_is_the_profiles() -> None:
+    """The bus's wheel speeds become m/s with the biro profile's radius (paper Table 2: 0.2526 m), no copy of it."""
+    from biro_core.profile import load_profile
+
+    assert WHEEL_RADIUS_M == load_profile("biro").vehicle["wheel_radius_m"] == 0.2526

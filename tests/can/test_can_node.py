@@ -204,3 +204,15 @@ def test_node_process_exits_0_at_end_of_log_and_2_on_bad_parameter(tmp_path: Pat
     assert r.returncode == 2 and "Traceback" not in r.stderr
     last = r.stderr.strip().splitlines()[-1]  # one line from run_node: "<node>: bad configuration: ..."
     assert "parameter 'log_path'" in last and "missing.log" in last
+
+
+def test_bus_time_stamps_carry_into_seconds_and_clamp_at_zero() -> None:
+    """Through biro_core.rostime: 1.9999999999 s is (2, 0), not (1, 999999999) as the node's own helper had it."""
+    pytest.importorskip("builtin_interfaces.msg")
+    from biro_can_bridge.node import stamp_msg
+
+    cases = {1.9999999999: (2, 0), 1.25: (1, 250_000_000), 1_598_522_400.5: (1_598_522_400, 500_000_000),
+             -3.0: (0, 0), math.nan: (0, 0)}
+    for t, want in cases.items():
+        s = stamp_msg(t)
+        assert (s.sec, s.nanosec) == want, t
