@@ -179,11 +179,6 @@ class OnlineElevation:
         pdop = self.pdop if self.pdop is not None else math.nan
         self.step.fix(t, self._distance_at(t), lat, lon, alt, pdop)
 
-    def on_profile(self, t: float, elevation_m: float) -> None:
-        """An outside profile's elevation at the current position (m)."""
-        if self._clock(t):
-            self.step.profile_value(t, self._distance_at(t), elevation_m)
-
     # ----------------------------------------------------------------------------- outputs
     def estimate(self) -> Estimate | None:
         """Latest estimate, extrapolated to the current distance (None before any measurement)."""

@@ -26,6 +26,7 @@ from biro_core.route import (
     PAPER_START_LAT,
     PAPER_START_LON,
     Route,
+    flat_route,
     paper_route,
     total_climb_m,
 )
@@ -180,6 +181,16 @@ def test_route_interpolation_clipping_and_heading_wrap() -> None:
     np.testing.assert_allclose(np.degrees(p.heading_rad), [350.0, 0.0, 10.0, 10.0], atol=1e-9)
     with pytest.raises(BiroInputError, match="increasing"):
         Route(np.array([0.0, 1.0, 1.0]), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+
+
+def test_flat_route_positions_by_heading() -> None:
+    """A level road heading east: zero slope, and its end lies length_m east of the start (one metre
+    of latitude is 1/R rad on the IUGG mean sphere; longitude shrinks by cos(latitude))."""
+    r = flat_route(1000.0, heading_rad=math.pi / 2, elevation_m=300.0, lat0_deg=50.0, lon0_deg=11.0)
+    assert r.length_m == 1000.0 and np.all(r.slope_at(np.array([0.0, 500.0, 1000.0])) == 0.0)
+    east = math.radians(r.lon_deg[-1] - 11.0) * EARTH_RADIUS_M * math.cos(math.radians(50.0))
+    assert east == pytest.approx(1000.0, abs=1e-6) and r.lat_deg[-1] == pytest.approx(50.0, abs=1e-12)
+    assert np.isnan(flat_route(10.0).lat_deg).all()  # no start given: no position
 
 
 def test_slope_of_a_sine_hill_matches_analytic_derivative() -> None:
