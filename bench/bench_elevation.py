@@ -78,6 +78,7 @@ def main() -> int:
             "10 Hz real time")
     c = vd.columns
     on = OnlineElevation(dem=dem)
+    slope = np.full(k, np.nan)
     t0 = time.perf_counter()
     for i in range(k):
         t = c["t_s"][i]
@@ -87,9 +88,14 @@ def main() -> int:
             on.on_gnss(t, c["pdop"][i])
             on.on_fix(t, c["lat_deg"][i], c["lon_deg"][i], c["gnss_alt_m"][i])
         on.on_pressure(t, c["pressure_pa"][i])
-        on.estimate()
+        e = on.estimate()
+        slope[i] = e.slope if e is not None else np.nan
     dt = time.perf_counter() - t0
     row("online core (node), ride seconds", ride_s / dt, "s/s", 1.0, "real time")
+    causal = fuse_ride(vd.columns, dem, smooth=False).slope
+    have = np.isfinite(slope)
+    diff = float(np.max(np.abs(slope[have] - causal[have])))
+    print(f"{'node vs fuse_ride(smooth=False), slope':38s} {diff:12.1e} max |difference| over {int(have.sum())} rows")
     return 0
 
 
