@@ -311,7 +311,7 @@ def test_gpx_unreadable(tmp_path):
 
 
 def test_online_filter_class_matches_fuse_ride_forward():
-    """The node's step-by-step use of ElevationFilter gives what fuse_ride(smooth=False) gives."""
+    """ElevationFilter driven by hand, sample by sample, gives what fuse_ride(smooth=False) gives."""
     cols, _h, _x = straight_ride(slope=0.03, length=300.0)
     ref = F.fuse_ride(cols, None, smooth=False)
     f = F.ElevationFilter(absolute=False)
