@@ -56,6 +56,18 @@ def test_hypsometric_recovers_isothermal_heights():
     assert np.max(np.abs(z - h)) < 1e-6
 
 
+def test_atmosphere_formulas_against_the_standard_atmosphere():
+    """ISA (ICAO Doc 7488): 898.746 hPa at 1000 m, 794.952 hPa at 2000 m above 1013.25 hPa / 15 °C;
+    and the hypsometric step inverts the isothermal layer exactly."""
+    from biro_core.atmosphere import P0_SEA_LEVEL, altitude_difference, pressure_at_altitude
+
+    assert pressure_isa(1000.0, 288.15) == pytest.approx(89_874.6, abs=0.5)
+    assert pressure_isa(2000.0, 288.15) == pytest.approx(79_495.2, abs=0.5)
+    p = pressure_at_altitude(123.4, 280.0)
+    assert altitude_difference(P0_SEA_LEVEL, p, 280.0) == pytest.approx(123.4, abs=1e-9)
+    assert isinstance(altitude_difference(100_000.0, 99_000.0, 288.15), float)  # the live path's scalar
+
+
 def test_temperature_compensation_matters():
     """A 30 °C day stretches the height scale ~+9 % against 5 °C: the formula must use T."""
     h = np.linspace(0, 100, 11)
