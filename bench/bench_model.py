@@ -110,7 +110,7 @@ print(best)
 def main() -> None:
     import tempfile
 
-    from biro_core.diagnose import terminal_power
+    from biro_core.residuals import terminal_power
     from biro_core.simulate import simulate
 
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None

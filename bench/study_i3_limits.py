@@ -28,12 +28,11 @@ sys.path.insert(0, str(ROOT / "bench"))
 from study_real_data import data_dir  # noqa: E402
 
 from biro_core.atmosphere import G0  # noqa: E402
-from biro_core.diagnose import terminal_power  # noqa: E402
-from biro_core.fit import energy_error_pct  # noqa: E402
 from biro_core.importers import import_ride, read_table  # noqa: E402
 from biro_core.model import Model  # noqa: E402
 from biro_core.numerics import cumulative_trapezoid, integrate, smooth_derivative  # noqa: E402
 from biro_core.profile import load_profile  # noqa: E402
+from biro_core.residuals import energy_error_pct, terminal_power  # noqa: E402
 from biro_core.ride import prepare_ride  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "tests" / "realdata"))

@@ -37,11 +37,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from biro_core.cli import main as biro  # noqa: E402
-from biro_core.diagnose import diagnose_rides, terminal_power  # noqa: E402
-from biro_core.fit import energy_error_pct, fit_profile  # noqa: E402
+from biro_core.diagnose import diagnose_rides  # noqa: E402
+from biro_core.fit import fit_profile  # noqa: E402
 from biro_core.importers import MIN_PARKED_S, MIN_STANDBY_W, parked_standby_draw  # noqa: E402
 from biro_core.model import Model  # noqa: E402
 from biro_core.profile import load_profile  # noqa: E402
+from biro_core.residuals import energy_error_pct, terminal_power  # noqa: E402
 from biro_core.ride import load_ride, prepare_ride  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "tests" / "realdata"))
