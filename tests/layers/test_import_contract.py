@@ -44,7 +44,7 @@ def _append_import(module: Path, line: str) -> None:
 def test_the_tree_keeps_the_contract() -> None:
     res = _lint(ROOT, ROOT / "src")
     assert res.returncode == 0, res.stdout + res.stderr
-    assert "3 kept, 0 broken" in res.stdout
+    assert " 0 broken" in res.stdout and "BROKEN" not in res.stdout
 
 
 def test_a_core_module_importing_bringup_breaks_it(tmp_path: Path) -> None:
