@@ -71,7 +71,7 @@ def _head(path: Path) -> bytes:
         with path.open("rb") as fh:
             return fh.read(SNIFF_BYTES)
     except OSError as exc:
-        raise BiroInputError(f"{printable(path)}: cannot read ({printable(exc.strerror or exc)})") from None
+        raise BiroInputError(f"{printable(path, 200)}: cannot read ({printable(exc.strerror or exc)})") from None
 
 
 CSV_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv")
@@ -93,7 +93,7 @@ def _is_telemetry_csv(path: Path) -> bool:
 def _read_telemetry_csv(path: Path) -> Telemetry:
     head = _head(path)
     if head[:2] != GZIP_MAGIC and _looks_binary(head):
-        raise BiroInputError(f"{printable(path)}: a binary file, not a telemetry CSV")
+        raise BiroInputError(f"{printable(path, 200)}: a binary file, not a telemetry CSV")
     return read_telemetry(path)
 
 
