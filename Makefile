@@ -47,7 +47,7 @@ bench: setup
 	$(PY) bench/bench_graph.py
 
 # Every figure under docs/img and every number the docs quote, from the commands they describe
-# (scripts/make_docs.py; a few minutes). DOCS_STEPS=walkthrough,breakdown,elevation,detection,real
+# (scripts/make_docs.py; a few minutes). DOCS_STEPS=walkthrough,catalog,breakdown,elevation,matrix,detection,real
 docs: setup
 	$(PY) scripts/make_docs.py $(if $(DOCS_STEPS),--steps $(DOCS_STEPS))
 

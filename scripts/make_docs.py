@@ -1,10 +1,11 @@
 """Make the docs' figures and quoted numbers from the commands they describe (`make docs`).
 
-    .venv/bin/python scripts/make_docs.py [--steps walkthrough,elevation,breakdown,detection,real] [--work DIR]
+    .venv/bin/python scripts/make_docs.py [--steps walkthrough,catalog,breakdown,elevation,matrix,...] [--work DIR]
 
-Every figure under docs/img and every number the README, docs/walkthrough.md, docs/diagnose.md and
-docs/elevation.md quote is written here, so they cannot drift from what the commands print. In the
-Markdown files, generated text sits between markers and is replaced on every run:
+Every figure under docs/img, and every number the README, docs/walkthrough.md, docs/diagnose.md,
+docs/elevation.md, docs/DESIGN.md (the input matrix) and docs/model.md (the catalog table) quote,
+is written here, so they cannot drift from what the commands print. In the Markdown files,
+generated text sits between markers and is replaced on every run:
 
     <!-- docs:begin NAME -->            a block (commands and their output, tables)
     ...
@@ -19,10 +20,13 @@ steps:
   energy-by-effect, before-after), a headless Chromium screenshot of the report's top
   (report-headline.png; kept as it is, with a warning, when no chromium is installed); also the
   README's quick-start numbers;
+- catalog: the parameter table of docs/model.md from `biro effects --json`;
 - breakdown: `biro breakdown --cycle paper-route [--lossless]` pictures for docs/model.md;
 - elevation: the virtual drive over the Bayreuth tile (scripts/virtual_drive.py) through
   `biro elevation`, altitude and slope against the truth (needs the DEM tiles: ../shared/data/dem
   or $BIRO_REAL_DATA/dem, else skipped, saying so);
+- matrix: tests/cli/test_input_matrix.py, every `biro` sub-command that reads files against every
+  kind of input, and the exit-code table it prints (docs/DESIGN.md);
 - detection: bench/study_detection.py (the false-positive rate and detection limits of
   docs/diagnose.md; the longest step, ~2-4 min on two shared cores);
 - real: bench/study_real_data.py --skip-loo (docs/img/real-winter.png; needs the TUM trips, else
@@ -49,8 +53,15 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 IMG = ROOT / "docs" / "img"
-DOC_FILES = ("README.md", "docs/walkthrough.md", "docs/diagnose.md", "docs/elevation.md")
-STEPS = ("walkthrough", "breakdown", "elevation", "detection", "real")
+DOC_FILES = (
+    "README.md",
+    "docs/walkthrough.md",
+    "docs/diagnose.md",
+    "docs/elevation.md",
+    "docs/DESIGN.md",
+    "docs/model.md",
+)
+STEPS = ("walkthrough", "catalog", "breakdown", "elevation", "matrix", "detection", "real")
 BIRO = ".venv/bin/biro"  # how the docs show the command; run as this interpreter's `-m biro_core.cli`
 HIDDEN_AUX_W = 150
 
@@ -270,6 +281,25 @@ def step_walkthrough(work: Path, docs: Docs) -> None:
     docs.made.add("walkthrough")
 
 
+def step_catalog(work: Path, docs: Docs) -> None:
+    progress("catalog: biro effects --json")
+    out, _ = biro(["effects", "--json"], work)
+    lines = [
+        "| effect | parameter | unit | default | bounds | fitted by diagnosis | meaning |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for e in json.loads(out)["effects"]:
+        if not e["params"]:
+            lines.append(f"| `{e['name']}` | — | | | | | {e['summary']} |")
+        for p in e["params"]:
+            lines.append(
+                f"| `{e['name']}` | `{p['name']}` | {p['unit']} | {p['default']:g} | {p['lower']:g} … {p['upper']:g} | "
+                f"{'yes' if p['fit'] else 'no'} | {p['meaning']} |"
+            )
+    docs.blocks["catalog-params"] = "\n".join(lines) + "\n"
+    docs.made.add("catalog")
+
+
 def step_breakdown(work: Path, docs: Docs) -> None:
     for extra, name in ((["--lossless"], "breakdown-lossless.png"), ([], "breakdown-loss-model.png")):
         args = ["breakdown", "--cycle", "paper-route", *extra, "--plot", name]
@@ -325,6 +355,21 @@ def step_elevation(work: Path, docs: Docs) -> None:
     if err.strip():
         print("  biro elevation said: " + err.strip().replace("\n", "\n  "))
     save_small(work / "bayreuth.png", IMG / "elevation-bayreuth.png", 900)
+
+
+def step_matrix(work: Path, docs: Docs) -> None:
+    progress("matrix: pytest tests/cli/test_input_matrix.py -s")
+    test = str(ROOT / "tests" / "cli" / "test_input_matrix.py")
+    cmd = [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", test]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    (work / "input_matrix.txt").write_text(res.stdout + res.stderr)
+    m = re.search(r"^command × input.*?\n(?=\n)", res.stdout, re.M | re.S)
+    summary = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else "no output"
+    summary = re.sub(r" in [\d.]+s( \(.*?\))?", "", summary.strip("= "))  # the counts, not the run time
+    if res.returncode != 0 or m is None:
+        raise SystemExit(f"make_docs: the input matrix failed ({summary}); see {work / 'input_matrix.txt'}")
+    docs.blocks["matrix-table"] = "```\n" + m.group(0).rstrip() + f"\n```\n({summary})\n"
+    docs.made.add("matrix")
 
 
 def step_detection(work: Path, docs: Docs) -> None:
@@ -384,8 +429,15 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     docs = Docs()
     t0 = time.perf_counter()
-    fns = {"walkthrough": step_walkthrough, "breakdown": step_breakdown, "elevation": step_elevation,
-           "detection": step_detection, "real": step_real}
+    fns = {
+        "walkthrough": step_walkthrough,
+        "catalog": step_catalog,
+        "breakdown": step_breakdown,
+        "elevation": step_elevation,
+        "matrix": step_matrix,
+        "detection": step_detection,
+        "real": step_real,
+    }
     for i, step in enumerate(steps, 1):
         t = time.perf_counter()
         progress(f"step {i}/{len(steps)}: {step}")
