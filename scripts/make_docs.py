@@ -20,7 +20,8 @@ steps:
   energy-by-effect, before-after), a headless Chromium screenshot of the report's top
   (report-headline.png; kept as it is, with a warning, when no chromium is installed); also the
   README's quick-start numbers;
-- catalog: the parameter table of docs/model.md from `biro effects --json`;
+- catalog: the parameter table of docs/model.md from `biro effects --json`, and the drive cycles'
+  durations and distances for docs/telemetry.md;
 - breakdown: `biro breakdown --cycle paper-route [--lossless]` pictures for docs/model.md;
 - elevation: the virtual drive over the Bayreuth tile (scripts/virtual_drive.py) through
   `biro elevation`, altitude and slope against the truth (needs the DEM tiles: ../shared/data/dem
@@ -60,10 +61,12 @@ DOC_FILES = (
     "docs/elevation.md",
     "docs/DESIGN.md",
     "docs/model.md",
+    "docs/telemetry.md",
 )
 STEPS = ("walkthrough", "catalog", "breakdown", "elevation", "matrix", "detection", "real")
 BIRO = ".venv/bin/biro"  # how the docs show the command; run as this interpreter's `-m biro_core.cli`
 HIDDEN_AUX_W = 150
+CYCLES = ("ece15", "nedc", "eudc", "wltc1", "wmtc", "wmtc1", "udds", "paper-route")
 
 
 class Docs:
@@ -297,6 +300,17 @@ def step_catalog(work: Path, docs: Docs) -> None:
                 f"{'yes' if p['fit'] else 'no'} | {p['meaning']} |"
             )
     docs.blocks["catalog-params"] = "\n".join(lines) + "\n"
+    from biro_core.cycles import load_cycle
+
+    rows = ["| cycle | duration | distance | top speed | mean speed while moving |", "|---|---|---|---|---|"]
+    for name in CYCLES:
+        c = load_cycle(name)
+        v = np.asarray(c.speed_mps) * 3.6
+        rows.append(
+            f"| `{name}` | {c.duration_s:.0f} s | {c.distance_m / 1000:.2f} km | {v.max():.1f} km/h | "
+            f"{v[v > 0.5].mean():.1f} km/h |"
+        )
+    docs.blocks["catalog-cycles"] = "\n".join(rows) + "\n"
     docs.made.add("catalog")
 
 
