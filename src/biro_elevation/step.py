@@ -20,17 +20,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from biro_core.atmosphere import ZERO_C_K
 from biro_core.geo import from_local_m
+from biro_elevation import dem as D
 from biro_elevation import sources as S
-
-if TYPE_CHECKING:
-    from biro_elevation.dem import DemSource
+from biro_elevation.dem import DemSource
 
 DEFAULT_TEMP_C = 15.0  # ISA sea-level air, when no thermometer has spoken
 
@@ -264,8 +262,9 @@ class DemSampler:
     """The DEM at a fix: height (m), reason code (dem.OK if known) and 1σ (`dem_sigma`).
 
     Pure functions of the fix, so the offline fusion `prefetch`es all its fixes in one vectorized
-    lookup (fifty times faster than one by one); the node looks up each fix as it comes. Both
-    go through the same `lookup_detailed` and `dem_sigma`, element by element the same numbers.
+    lookup (fuse_ride on the virtual drive: 3.2 s one by one, 1.0 s prefetched); the node looks up
+    each fix as it comes. Both go through the same `lookup_detailed` and `dem_sigma`: element by
+    element the same numbers.
     """
 
     def __init__(self, dem: DemSource, cfg: FusionConfig):
@@ -277,8 +276,6 @@ class DemSampler:
         return lat, lon, pdop if pdop == pdop else -1.0  # NaN is no dict key
 
     def prefetch(self, lat: np.ndarray, lon: np.ndarray, pdop: np.ndarray) -> None:
-        from biro_elevation import dem as D
-
         h, reason = self.dem.lookup_detailed(lat, lon)
         sd = np.full(len(h), np.nan)
         ok = reason == D.OK
@@ -291,8 +288,6 @@ class DemSampler:
         hit = self.cache.pop(self._key(lat, lon, pdop), None)
         if hit is not None:
             return hit
-        from biro_elevation import dem as D
-
         h, reason = self.dem.lookup_detailed(lat, lon)
         if reason[0] != D.OK:
             return math.nan, int(reason[0]), math.nan
@@ -428,8 +423,6 @@ class FusionStep:
             self.fixes.profile_unmatched += 1
 
     def _dem_at(self, t: float, d: float, lat: float, lon: float, pdop: float) -> None:
-        from biro_elevation import dem as D
-
         h, reason, sd = self.dem_sampler.at(lat, lon, pdop)
         tally = self.fixes
         if reason != D.OK:
