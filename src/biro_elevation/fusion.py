@@ -294,7 +294,7 @@ def _samples(
         lat=lat,
         lon=lon,
         alt=alt,
-        pdop=_held(pdop, n),
+        pdop=S.hold_last(pdop, n, None if pdop is None else np.isfinite(pdop) & (pdop > 0)),
         profile=_profile_column(columns, dist, cfg),
         accel=_accel(columns, t, cfg, warnings),
         tracker=tracker,
@@ -322,15 +322,6 @@ def _fix_rows(lat, lon, alt, n: int, warnings: list[str]) -> np.ndarray:
     if alt is not None:
         return _fresh(alt)
     return np.zeros(n, bool)
-
-
-def _held(col: np.ndarray | None, n: int) -> np.ndarray:
-    """The last finite, positive value so far (NaN before any)."""
-    if col is None:
-        return np.full(n, np.nan)
-    good = np.isfinite(col) & (col > 0)
-    last = np.maximum.accumulate(np.where(good, np.arange(n), -1))
-    return np.where(last >= 0, col[np.maximum(last, 0)], np.nan)
 
 
 def _pressure(columns: dict[str, np.ndarray], warnings: list[str]) -> np.ndarray | None:

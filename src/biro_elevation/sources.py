@@ -198,14 +198,25 @@ def check_pressure(
     return np.isfinite(baro_altitude(p, None, t_s, frozen_s, max_rate_pa_s, report))
 
 
+def hold_last(
+    values: np.ndarray | None, n: int, good: np.ndarray | None = None, default: float = math.nan
+) -> np.ndarray:
+    """Each row's last `good` value so far (finite ones when `good` is None), `default` before any:
+    what a live node holds from its latest message (temperature, pDOP)."""
+    if values is None:
+        return np.full(n, default)
+    v = np.asarray(values, float)
+    ok = np.isfinite(v) if good is None else good
+    last = np.maximum.accumulate(np.where(ok, np.arange(n), -1))
+    return np.where(last >= 0, v[np.maximum(last, 0)], default)
+
+
 def hold_temperature(temp_c: np.ndarray | None, n: int, default: float = 15.0) -> np.ndarray:
-    """Each sample's air temperature: the last valid reading so far (as a live node has it), else `default`."""
+    """Each sample's air temperature (°C): the last reading within the sensor's range, else `default`."""
     if temp_c is None:
         return np.full(n, default)
     t = np.asarray(temp_c, float)
-    good = np.isfinite(t) & (t >= TEMP_RANGE_C[0]) & (t <= TEMP_RANGE_C[1])
-    last = np.maximum.accumulate(np.where(good, np.arange(n), -1))
-    return np.where(last >= 0, t[np.maximum(last, 0)], default)
+    return hold_last(t, n, np.isfinite(t) & (t >= TEMP_RANGE_C[0]) & (t <= TEMP_RANGE_C[1]), default)
 
 
 # ------------------------------------------------------------------------------------ GNSS
