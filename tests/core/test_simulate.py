@@ -72,9 +72,11 @@ def one_way_hilly_cycle(path):
 
 
 def test_one_way_hilly_ride_energy_matches_independent_physics(tmp_path):
-    """On a one-way route the grade's work m·g·Δh does not cancel, so its sign shows. Measured: the
-    simulated ride and the reference differ by < 0.1 %; a flipped grade moves the energy by tens of
-    per cent, rolling × 1.05 by ~2 %: the 0.5 % tolerance separates all three (printed with -s)."""
+    """On a one-way route the grade's work m·g·Δh does not cancel, so its sign shows. Measured (-s prints
+    it): the simulated ride and the reference differ by 0.011 %; a flipped grade moves the energy by
+    −52 %, rolling × 1.05 by +2.2 %, aero × 1.05 by ≈ +0.4 % (5 % of ~60 kJ of drag work; bench/mutants.py
+    aero_x1.05 fails here). The 0.2 % tolerance is 18× the agreement
+    and half the smallest of these."""
     import reference_physics as rp
 
     out = tmp_path / "hilly.csv"
@@ -90,7 +92,7 @@ def test_one_way_hilly_ride_energy_matches_independent_physics(tmp_path):
           f"({100 * (e_flip / e_ref - 1):+.1f} %), rolling x1.05 {e_roll / 1e3:.2f} kJ "
           f"({100 * (e_roll / e_ref - 1):+.2f} %)")
     assert z[-1] - z[0] > 30.0
-    assert e_meas == pytest.approx(e_ref, rel=0.005)
+    assert e_meas == pytest.approx(e_ref, rel=0.002)
     assert abs(e_flip / e_ref - 1) > 0.1 and abs(e_roll / e_ref - 1) > 0.01  # what the tolerance must catch
 
 
