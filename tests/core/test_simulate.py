@@ -75,8 +75,7 @@ def test_one_way_hilly_ride_energy_matches_independent_physics(tmp_path):
     """On a one-way route the grade's work m·g·Δh does not cancel, so its sign shows. Measured (-s prints
     it): the simulated ride and the reference differ by 0.011 %; a flipped grade moves the energy by
     −52 %, rolling × 1.05 by +2.2 %, aero × 1.05 by ≈ +0.4 % (5 % of ~60 kJ of drag work; bench/mutants.py
-    aero_x1.05 fails here). The 0.2 % tolerance is 18× the agreement
-    and half the smallest of these."""
+    aero_x1.05 fails here). The 0.2 % tolerance is 18× the agreement and half the smallest of these."""
     import reference_physics as rp
 
     out = tmp_path / "hilly.csv"
