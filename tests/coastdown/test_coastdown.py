@@ -1,0 +1,188 @@
+"""`biro coastdown` (contract §9) against coast-downs written from the physics in `synth.py`.
+
+Truth is independent of the fit: an RK4 at 1 ms of the force balance in the test's own code, with
+the Biro's numbers stated there; the fit never sees the true parameters, only noisy speeds."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biro_core import coastdown as cd
+from biro_core.cli import main
+from biro_core.effects import RideState
+from biro_core.errors import BiroInputError
+from biro_core.model import Model
+from biro_core.ops import NUMPY
+from biro_core.profile import load_profile
+from biro_core.telemetry import write_telemetry
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import synth  # noqa: E402
+
+PROFILE = load_profile("biro")
+VEH = cd.vehicle_of(PROFILE)
+NOISE = 0.05  # m/s, white
+C_A, C_R = 0.46, 0.032
+
+
+def _run(t, v, name="run", heading=None, slope=None):
+    h = None if heading is None else np.full(t.size, math.radians(heading))
+    return cd.CoastRun(name=name, t_s=t, speed_mps=v, mass_kg=synth.MASS, air_density=synth.RHO, slope=slope,
+                       heading_rad=h)
+
+
+def test_force_is_the_catalogs():
+    """road_force_n is rolling + aero + grade + wind of the catalog, as Model.mechanics computes them."""
+    model = Model(PROFILE, ["inertia", "rolling", "aero", "grade", "wind"],
+                  {"wind": {"speed_mps": 2.0, "from_deg": 30.0}, "aero": {"c_a": 0.41}, "rolling": {"c_r": 0.027}})
+    v = np.array([1.0, 5.0, 12.0])
+    slope = np.array([0.03, -0.02, 0.0])
+    heading = np.radians([0.0, 90.0, 200.0])
+    st = RideState(speed=v, accel=np.zeros(3), slope=slope, heading=heading, air_density=1.25)
+    _m, _air, _mov, _forces, wheel = model.mechanics(st, 80.0, NUMPY)
+    ours = cd.road_force_n(VEH, 0.41, 0.027, 449.0, 1.25, v, slope, 2.0 * np.cos(math.radians(30.0) - heading))
+    np.testing.assert_allclose(ours, wheel, rtol=1e-12)
+
+
+def test_monte_carlo_coverage():
+    """σ is honest: |error| ≤ 3σ in ≥ 95 % and ≤ 1σ in 60–76 % of 200 seeds, for C_a and C_r."""
+    truth = [synth.truth_run(12.5, 15 / 3.6, 0.1, heading_deg=hd, wind_mps=0.8, wind_from_deg=20.0) for hd in (0, 180)]
+    rng = np.random.default_rng(2026)
+    within1 = np.zeros(2)
+    within3 = np.zeros(2)
+    seeds = 200
+    for _ in range(seeds):
+        runs = [_run(t, v + rng.normal(0, NOISE, t.size), heading=hd) for (t, v, _x), hd in zip(truth, (0, 180))]
+        fit = cd.fit_runs(VEH, runs)
+        z = np.abs([(fit.c_a - C_A) / fit.sigma_c_a, (fit.c_r - C_R) / fit.sigma_c_r])
+        within1 += z <= 1.0
+        within3 += z <= 3.0
+    assert np.all(within3 / seeds >= 0.95), within3
+    assert np.all((within1 / seeds >= 0.60) & (within1 / seeds <= 0.76)), within1 / seeds
+
+
+def test_single_short_run_is_not_confident():
+    """The paper's run (127 m, 28 → 14 km/h, 2 m down, 200 ms) cannot tell C_a from C_r: σ(C_a) is large."""
+    t, v, x = synth.truth_run(28 / 3.6, 14 / 3.6, 0.2, slope_of_x=lambda x: -2.0 / 127.0)
+    assert 100 < x[-1] < 160  # the paper's 127 m
+    rng = np.random.default_rng(7)
+    fit = cd.fit_runs(VEH, [_run(t, v + rng.normal(0, NOISE, t.size), slope=np.full(t.size, -2 / 127))])
+    assert fit.sigma_c_a > 0.05
+    assert fit.corr < -0.9
+    assert abs(fit.c_a - C_A) < 3 * fit.sigma_c_a
+    plan = cd.advise(VEH, fit)
+    assert plan.pairs >= 1 and "more runs" in plan.text
+
+
+def _write(tmp_path, name, tel):
+    path = tmp_path / name
+    write_telemetry(path, tel)
+    return str(path)
+
+
+def test_wind_cancels_with_runs_both_ways(tmp_path, capsys):
+    """±1.5 m/s of wind biases one run's C_a; the pair each way, through the CLI and headings, recovers it."""
+    rng = np.random.default_rng(11)
+    paths = []
+    for hd in (0.0, 180.0):
+        t, v, _x = synth.truth_run(12.5, 10 / 3.6, 0.05, heading_deg=hd, wind_mps=1.5, wind_from_deg=0.0)
+        paths.append(_write(tmp_path, f"run{int(hd)}.csv", synth.telemetry(t, v + rng.normal(0, NOISE, t.size),
+                                                                           heading_deg=hd)))
+    assert main(["coastdown", paths[0], "--json", str(tmp_path / "one.json")]) == 0
+    one = json.loads((tmp_path / "one.json").read_text())
+    assert abs(one["c_a"] - C_A) > 3 * one["sigma_c_a"]  # a headwind run alone is wrong, and confidently so
+    assert main(["coastdown", *paths, "--json", str(tmp_path / "two.json")]) == 0
+    two = json.loads((tmp_path / "two.json").read_text())
+    assert abs(two["c_a"] - C_A) < 2 * two["sigma_c_a"]
+    assert abs(two["wind_mps"] - 1.5) < 3 * two["sigma_wind_mps"]
+    assert "steady wind" in capsys.readouterr().out
+
+
+def test_varying_grade_goes_through_the_integrator(tmp_path):
+    """A run over a hill (elevation_m logged) is fitted by RK4 on the slope; C_a, C_r within 3σ."""
+    def slope(x):
+        return 0.02 * math.sin(2 * math.pi * x / 150.0)
+
+    t, v, x = synth.truth_run(12.5, 5 / 3.6, 0.1, slope_of_x=slope)
+    elev = np.array([0.02 * 150 / (2 * math.pi) * (1 - math.cos(2 * math.pi * xi / 150.0)) for xi in x])
+    rng = np.random.default_rng(5)
+    path = _write(tmp_path, "hill.csv", synth.telemetry(t, v + rng.normal(0, NOISE, t.size), elevation=elev))
+    out = tmp_path / "hill.json"
+    assert main(["coastdown", path, "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["run_details"][0]["integrator"] == "rk4"
+    assert abs(data["c_a"] - C_A) < 3 * data["sigma_c_a"]
+    assert abs(data["c_r"] - C_R) < 3 * data["sigma_c_r"]
+    assert data["rmse_speed_mps"] == pytest.approx(NOISE, rel=0.1)
+    # the same speeds taken as flat do not fit eq. 10: the grade is really used, and the misfit is said
+    flat = cd.fit_runs(VEH, [_run(t, v + rng.normal(0, NOISE, t.size))])
+    assert flat.rmse_speed_mps > 2 * NOISE
+    assert any("correlated" in n for n in flat.notes)
+
+
+def test_traction_at_the_start_is_trimmed(tmp_path):
+    t, v, _x = synth.truth_run(12.5, 5 / 3.6, 0.05)
+    current = np.where(t < 1.0, 40.0, 1.5)
+    tel = synth.telemetry(t, v, current=current, source="pedal.csv")
+    run = cd.run_from_ride(tel, PROFILE, "pedal.csv", VEH)
+    assert "traction" in run.note and "trimmed" in run.note
+    assert run.t_s[-1] == pytest.approx(t[-1] - 1.0, abs=0.2)
+
+
+def test_traction_in_the_middle_is_refused(tmp_path, capsys):
+    t, v, _x = synth.truth_run(12.5, 5 / 3.6, 0.05)
+    current = np.where((t > 8.0) & (t < 20.0), 30.0, 1.5)
+    tel = synth.telemetry(t, v, current=current, source="driven.csv")
+    with pytest.raises(BiroInputError, match="traction"):
+        cd.run_from_ride(tel, PROFILE, "driven.csv", VEH)
+    path = _write(tmp_path, "driven.csv", tel)
+    assert main(["coastdown", path]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "above its standstill draw" in err
+
+
+def test_the_advice_when_driven_reaches_the_target():
+    """Drive the advised runs in simulation (the test's own physics, a steady wind), fit: ±0.02 reached."""
+    rng = np.random.default_rng(3)
+    t, v, _x = synth.truth_run(28 / 3.6, 14 / 3.6, 0.2)
+    first = _run(t, v + rng.normal(0, NOISE, t.size), name="first", heading=0.0)
+    fit = cd.fit_runs(VEH, [first])
+    assert cd.Z95_1D * fit.sigma_c_a > 0.02
+    plan = cd.advise(VEH, fit)
+    assert plan.pairs >= 1
+    runs = [first]
+    for k in range(plan.pairs):
+        for hd in (0.0, 180.0):
+            tt, vv, _ = synth.truth_run(plan.v_hi_mps, plan.v_lo_mps, plan.dt_s, heading_deg=hd, wind_mps=1.0,
+                                        wind_from_deg=40.0)
+            runs.append(_run(tt, vv + rng.normal(0, NOISE, tt.size), name=f"plan{k}{hd:.0f}", heading=hd))
+    after = cd.fit_runs(VEH, runs)
+    assert cd.Z95_1D * after.sigma_c_a <= 0.02
+    assert abs(after.c_a - C_A) < 3 * after.sigma_c_a
+
+
+def test_json_has_every_contract_field_and_the_plot_is_drawn(tmp_path):
+    rng = np.random.default_rng(1)
+    t, v, _x = synth.truth_run(12.5, 10 / 3.6, 0.1)
+    path = _write(tmp_path, "r.csv", synth.telemetry(t, v + rng.normal(0, NOISE, t.size)))
+    out, png = tmp_path / "o.json", tmp_path / "o.png"
+    assert main(["coastdown", path, "--json", str(out), "--plot", str(png)]) == 0
+    data = json.loads(out.read_text())
+    for key, kind in (("c_a", float), ("c_r", float), ("sigma_c_a", float), ("sigma_c_r", float), ("corr", float),
+                      ("runs", int), ("rmse_speed_mps", float), ("fit_ms", float), ("advice", str)):
+        assert isinstance(data[key], kind), key
+    assert data["runs"] == 1 and -1 <= data["corr"] <= 1
+    assert data["rmse_speed_mps"] == pytest.approx(NOISE, rel=0.1)
+    assert "C_a is known to" in data["advice"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_profile_without_frontal_area_is_refused():
+    with pytest.raises(BiroInputError, match="frontal_area_m2"):
+        cd.vehicle_of(load_profile("bmw_i3"))
