@@ -24,7 +24,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "elevation": ("biro_elevation.cli", "fuse barometer, DEM and GNSS into altitude and slope (§5)"),
     "launch": ("biro_bringup.cli", "start the ROS 2 node graph, live or replaying a log or bag (§6)"),
     "export": ("biro_bringup.cli", "write a recorded bag as telemetry CSV (§6)"),
-    "predict": ("biro_core.commands.predict", "energy and range of a route before and while driving (§8)"),
 }
 
 
