@@ -17,6 +17,7 @@ import numpy as np
 
 from biro_core.atmosphere import G0, ISA_LAPSE_K_PER_M, ZERO_C_K, pressure_isa
 from biro_core.geo import from_local_m
+from biro_core.sensors import gauss_markov
 
 # A ~3 km route north-east of the Bayreuth reference point (49.949784, 11.57517): (heading °, metres).
 BAYREUTH_START = (49.9498, 11.5752)
@@ -48,18 +49,6 @@ def route_points(start=BAYREUTH_START, legs=BAYREUTH_LEGS, step_m: float = 0.5):
     nn = np.interp(x, cum, pts_n)
     lat, lon = from_local_m(e, nn, lat0, lon0)
     return x, lat, lon
-
-
-def _gauss_markov(rng, n, dt, sigma, tau):
-    """First-order Gauss-Markov process, stationary std `sigma` (array or scalar), time constant tau."""
-    a = math.exp(-dt / tau)
-    w = rng.standard_normal(n) * math.sqrt(1 - a * a)
-    out = np.empty(n)
-    acc = rng.standard_normal()
-    for i in range(n):
-        acc = a * acc + w[i]
-        out[i] = acc
-    return out * sigma
 
 
 def virtual_drive(
@@ -158,9 +147,9 @@ def virtual_drive(
     pdop[leaving] = 4.5
     sig_h = 0.8 * pdop
     sig_v = 2.0 * pdop
-    en = _gauss_markov(rng, n, dt, sig_h, 40.0)
-    nn = _gauss_markov(rng, n, dt, sig_h, 40.0)
-    vv = _gauss_markov(rng, n, dt, sig_v, 40.0)
+    en = gauss_markov(n, dt, 40.0, 1.0, rng) * sig_h
+    nn = gauss_markov(n, dt, 40.0, 1.0, rng) * sig_h
+    vv = gauss_markov(n, dt, 40.0, 1.0, rng) * sig_v
     garage_err = in_garage * 25.0 * np.sin(t_s / 7.0)  # the "randomly changing curve" of Fig. 9
     lat_g, lon_g = from_local_m(en, nn + garage_err, lat, lon)
     alt_g = h + vv + 2.0 * garage_err
@@ -189,7 +178,7 @@ def virtual_drive(
         dvdt = np.gradient(speed, t_s)
         sin_a = np.sin(np.arctan(slope))
         pitch = -0.008 * dvdt  # rad: the body dips nose-down braking, up accelerating (0.008 rad per m/s²)
-        noise = rng.normal(0.0, 0.05, n) + _gauss_markov(rng, n, dt, np.full(n, 0.02), 2.0)
+        noise = rng.normal(0.0, 0.05, n) + gauss_markov(n, dt, 2.0, 0.02, rng)
         cols["accel_long_mps2"] = np.round(dvdt + G0 * (sin_a + pitch) + accel_bias_mps2 + noise, 3)
     return VirtualDrive(cols, h, slope, road)
 
