@@ -533,7 +533,7 @@ class LaunchDiagnostics:
         self._pub = self._node.create_publisher(DiagnosticArray, "/diagnostics", 10)
 
     def _publish(self, children: Sequence[Child], event: str = "", level: int = 0) -> None:
-        from biro_bringup.diagnostics import array, status
+        from biro_ros.diagnostics import array, status
 
         levels = {"running": 0, "done": 0, "restarting": 1, "exited": 1, "failed": 2, "starting": 0}
         sts = []

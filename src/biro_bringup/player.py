@@ -18,12 +18,12 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from biro_bringup import diagnostics as diag
 from biro_bringup.bagio import typestore
-from biro_bringup.noderunner import run_node
-from biro_bringup.params import declare
 from biro_bringup.recorder import message_class
 from biro_core.rostime import NS_PER_S, split_ns
+from biro_ros import diagnostics as diag
+from biro_ros.noderunner import run_node
+from biro_ros.params import declare
 
 
 class ReplayClock:

@@ -18,10 +18,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from biro_bringup import diagnostics as diag
 from biro_bringup.bagio import GRAPH_TOPICS, SPEED_TOPIC, RecorderConfig, RideRecorder, cdr_header_stamp_ns, typestore
-from biro_bringup.noderunner import run_node
-from biro_bringup.params import declare
+from biro_ros import diagnostics as diag
+from biro_ros.noderunner import run_node
+from biro_ros.params import declare
 
 IGNORED_TOPICS = {"/rosout", "/parameter_events", "/clock"}
 

@@ -20,10 +20,10 @@ from pathlib import Path
 
 from rclpy.node import Node
 
-from biro_bringup.noderunner import run_node
-from biro_bringup.params import declare
 from biro_core.profile import load_profile
 from biro_core.signs import battery_state_current
+from biro_ros.noderunner import run_node
+from biro_ros.params import declare
 
 WHEEL_RADIUS_M = float(load_profile("biro").vehicle["wheel_radius_m"])  # the wheel speeds of the motor mode
 

@@ -18,15 +18,15 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from biro_bringup import diagnostics as diag
-from biro_bringup.noderunner import run_node
-from biro_bringup.params import declare
 from biro_can_bridge import convert
 from biro_can_bridge.codec import Codec
 from biro_can_bridge.receiver import BusSource, LogSource, MultiSource, Receiver, Sample, open_bus
 from biro_can_bridge.timeouts import default_timeouts
 from biro_core.errors import BiroInputError
 from biro_core.rostime import split_s
+from biro_ros import diagnostics as diag
+from biro_ros.noderunner import run_node
+from biro_ros.params import declare
 
 SOURCES = ("socketcan", "log", "virtual", "udp_multicast")
 

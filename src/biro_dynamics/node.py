@@ -26,15 +26,15 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from biro_bringup import diagnostics as diag
-from biro_bringup.noderunner import run_node
-from biro_bringup.params import declare
 from biro_core.errors import BiroInputError
 from biro_core.live import Estimate, LiveEstimator
 from biro_core.model import Model
 from biro_core.profile import load_profile
 from biro_core.rostime import split_s, stamp_to_s
 from biro_dynamics.pairing import GNSS_TIMEOUT_S, StampPairing, sample_at
+from biro_ros import diagnostics as diag
+from biro_ros.noderunner import run_node
+from biro_ros.params import declare
 
 
 class DynamicsNode(Node):

@@ -18,11 +18,11 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from biro_bringup import diagnostics as diag
-from biro_bringup.noderunner import run_node
-from biro_bringup.params import declare
 from biro_core.errors import BiroInputError
 from biro_core.rostime import split_s, stamp_to_s
+from biro_ros import diagnostics as diag
+from biro_ros.noderunner import run_node
+from biro_ros.params import declare
 
 # The estimation modules (filterpy pulls in scipy: seconds on a busy machine) are imported inside
 # the node, i.e. after run_node owns SIGINT/SIGTERM, so an early Ctrl-C still shuts down cleanly.

@@ -69,3 +69,22 @@ def test_a_cycle_inside_a_package_breaks_it(tmp_path: Path, importer: str, line:
     res = _lint(tmp_path, src)
     assert res.returncode != 0
     assert f"No cycles are allowed in {cycle}" in res.stdout, res.stdout
+
+
+@pytest.mark.parametrize("importer, line, message", [
+    # a node reaching up into the launcher layer (its glue is biro_ros, below it)
+    ("biro_dynamics/node.py", "import biro_bringup.launcher  # noqa: F401",
+     "biro_dynamics is not allowed to import biro_bringup"),
+    # two node packages are independent of each other
+    ("biro_elevation/fusion.py", "import biro_can_bridge.codec  # noqa: F401",
+     "biro_elevation is not allowed to import biro_can_bridge"),
+    # the shared node glue sits below every node package
+    ("biro_ros/params.py", "import biro_dynamics.pairing  # noqa: F401",
+     "biro_ros is not allowed to import biro_dynamics"),
+])
+def test_an_upward_or_sideways_import_breaks_the_layers(tmp_path: Path, importer: str, line: str, message: str) -> None:
+    src = _copy_tree(tmp_path)
+    _append_import(src / importer, line)
+    res = _lint(tmp_path, src)
+    assert res.returncode != 0
+    assert message in res.stdout, res.stdout

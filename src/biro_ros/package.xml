@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>biro_ros</name>
+  <version>0.1.0</version>
+  <description>The rclpy glue the Biro nodes share: node runner with reliable shutdown, declared parameters, diagnostic arrays.</description>
+  <maintainer email="biro@example.org">biro team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+
+  <export>
+    <!-- Installed with the project's pyproject.toml (pip install -e .), not colcon. -->
+    <build_type>ament_python</build_type>
+  </export>
+</package>
