@@ -1,0 +1,186 @@
+"""Coast-down identification (issue 12): fit time beside GEKKO and the paper, Monte-Carlo coverage, what runs resolve.
+
+    .venv/bin/python bench/bench_coastdown.py [--seeds 200] [--gekko /tmp/gekko-venv/bin/python]
+
+Truth runs come from `tests/coastdown/synth.py` (an RK4 of the force balance at 1 ms, independent of
+the fit) with white speed noise of NOISE m/s. GEKKO (the paper's APMonitor estimator, IMODE=5,
+remote=False) runs in its own interpreter when one is given or found (it is no project dependency):
+    python3 -m venv /tmp/gekko-venv && /tmp/gekko-venv/bin/pip install gekko numpy
+A few seconds of CPU without GEKKO; the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from biro_core import coastdown as cd
+from biro_core.profile import load_profile
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "coastdown"))
+import synth  # noqa: E402
+
+NOISE = 0.05  # m/s, white: a wheel-speed signal of the Datalogger kind (assumption, stated in every line)
+C_A, C_R = 0.46, 0.032
+VEH = cd.vehicle_of(load_profile("biro"))
+PAPER_SLOPE = -2.0 / 127.0  # paper 3.2: 2 m of elevation over the 127 m test route, driven downhill
+# paper Table 1 by tyre pressure (kPa): C_a at 20 ms, C_a at 200 ms, C_r
+PAPER_TABLE1 = {300: (0.482, 0.460, 0.032), 260: (0.442, 0.471, 0.033), 200: (0.437, 0.423, 0.035)}
+
+
+def runs_of(truth, rng, headings=None, slope=None, noise=NOISE):
+    out = []
+    for k, (t, v, _x) in enumerate(truth):
+        h = None if headings is None else np.full(t.size, math.radians(headings[k]))
+        s = None if slope is None else np.full(t.size, slope)
+        out.append(cd.CoastRun(name=f"run{k}", t_s=t, speed_mps=v + rng.normal(0, noise, t.size), mass_kg=synth.MASS,
+                               air_density=synth.RHO, slope=s, heading_rad=h))
+    return out
+
+
+def time_fit(runs, repeat=50) -> tuple[float, float, cd.CoastFit]:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fit = cd.fit_runs(VEH, runs)
+        times.append(1000 * (time.perf_counter() - t0))
+    return float(np.median(times)), float(np.min(times)), fit
+
+
+GEKKO_SCRIPT = r"""
+import json, sys, time
+import numpy as np
+from gekko import GEKKO
+d = json.load(open(sys.argv[1]))
+t0 = time.perf_counter()
+m = GEKKO(remote=False)
+m.time = np.array(d["t"])
+ca = m.FV(value=0.46, lb=0.0, ub=1.0); ca.STATUS = 1
+cr = m.FV(value=0.032, lb=0.0, ub=1.0); cr.STATUS = 1
+for k, v in enumerate(d["v"]):
+    x = m.CV(value=v); x.FSTATUS = 1; x.STATUS = 1
+    m.Equation(d["J"] * x.dt() == -(d["g"] * cr + 0.5 * d["rho"] * ca * d["A"] * x ** 2 / d["m"]))
+m.options.IMODE = 5
+m.options.EV_TYPE = 2
+m.options.NODES = 2
+m.options.SOLVER = 3
+m.solve(disp=False)
+print(json.dumps({"c_a": ca.NEWVAL, "c_r": cr.NEWVAL, "s": time.perf_counter() - t0}))
+"""
+
+
+def gekko_fit(python: str, truth_noisy: list[tuple[np.ndarray, np.ndarray]]) -> dict | None:
+    """GEKKO IMODE=5 on the same runs (cut to the shortest: its runs share one time grid)."""
+    n = min(t.size for t, _v in truth_noisy)
+    data = {"t": truth_noisy[0][0][:n].tolist(), "v": [v[:n].tolist() for _t, v in truth_noisy],
+            "J": VEH.rotating_mass_factor, "g": VEH.g, "rho": synth.RHO, "A": VEH.frontal_area_m2, "m": synth.MASS}
+    with tempfile.TemporaryDirectory(prefix="biro-gekko-") as tmp:
+        (Path(tmp) / "d.json").write_text(json.dumps(data))
+        (Path(tmp) / "g.py").write_text(GEKKO_SCRIPT)
+        t0 = time.perf_counter()
+        proc = subprocess.run([python, str(Path(tmp) / "g.py"), str(Path(tmp) / "d.json")], capture_output=True,
+                              text=True, timeout=600, cwd=tmp)
+        wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        print(f"  GEKKO failed: {proc.stderr.strip().splitlines()[-1:] if proc.stderr else proc.returncode}")
+        return None
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out["wall_s"] = wall
+    out["n"] = n
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=200)
+    ap.add_argument("--gekko", default="/tmp/gekko-venv/bin/python", help="an interpreter with gekko installed")
+    args = ap.parse_args()
+    rng = np.random.default_rng(12)
+
+    print(f"# noise: white, σ_v = {NOISE} m/s; truth C_a {C_A}, C_r {C_R}; Biro 449 kg, J 1.07, A 1.3 m², ρ 1.2")
+    print("\n## 1. fit time, 4-run set at 20 ms sampling (median / best of 50)")
+    sets = {
+        "4 × paper-like, flat, 28 → 14 km/h": ([synth.truth_run(28 / 3.6, 14 / 3.6, 0.02) for _ in range(4)], None),
+        "4 × flat 45 → 15 km/h, 2 each way, 1 m/s wind": (
+            [synth.truth_run(12.5, 15 / 3.6, 0.02, heading_deg=hd, wind_mps=1.0) for hd in (0, 180, 0, 180)],
+            [0, 180, 0, 180]),
+    }
+    gekko_ok = Path(args.gekko).exists()
+    for label, (truth, headings) in sets.items():
+        runs = runs_of(truth, rng, headings)
+        med, best, fit = time_fit(runs)
+        n = sum(r.t_s.size for r in runs)
+        print(f"{label}: {n} samples, fit {med:.2f} ms (best {best:.2f}); C_a {fit.c_a:.4f} ± {fit.sigma_c_a:.4f}, "
+              f"C_r {fit.c_r:.5f} ± {fit.sigma_c_r:.5f}, corr {fit.corr:+.3f}, {fit.iterations} iterations")
+        if gekko_ok and headings is None:
+            g = gekko_fit(args.gekko, [(r.t_s, r.speed_mps) for r in runs])
+            if g:
+                print(f"  GEKKO IMODE=5 remote=False, same runs ({g['n']} samples each): C_a {g['c_a']:.4f}, "
+                      f"C_r {g['c_r']:.5f}; {g['s']:.2f} s build+solve, {g['wall_s']:.2f} s with start-up "
+                      f"→ {1000 * g['s'] / med:.0f}× ours; the paper: 45.7 s (20 ms), 0.41 s (200 ms)")
+    if not gekko_ok:
+        print(f"  (GEKKO not compared: no interpreter at {args.gekko})")
+
+    print(f"\n## 2. Monte-Carlo coverage, {args.seeds} seeds (|error| ≤ kσ; expected 68.3 % and 99.7 %)")
+    cases = {
+        "2 flat runs each way 45 → 15 km/h, 0.8 m/s wind, 100 ms": (
+            [synth.truth_run(12.5, 15 / 3.6, 0.1, heading_deg=hd, wind_mps=0.8, wind_from_deg=20.0)
+             for hd in (0, 180)], [0, 180], None),
+        "1 paper-like run, 2 m down over 127 m, 200 ms": (
+            [synth.truth_run(28 / 3.6, 14 / 3.6, 0.2, slope_of_x=lambda x: PAPER_SLOPE)], None, PAPER_SLOPE),
+    }
+    for label, (truth, headings, slope) in cases.items():
+        z = np.array([_z(cd.fit_runs(VEH, runs_of(truth, rng, headings, slope))) for _ in range(args.seeds)])
+        w1, w3 = (z <= 1).mean(axis=0), (z <= 3).mean(axis=0)
+        print(f"{label}: within 1σ C_a {100 * w1[0]:.1f} %, C_r {100 * w1[1]:.1f} %; "
+              f"within 3σ C_a {100 * w3[0]:.1f} %, C_r {100 * w3[1]:.1f} %")
+
+    print("\n## 3. what one run can tell (σ from the fit's covariance, one noisy realisation)")
+    for label, truth, slope in (
+        ("paper-like 127 m, 28 → 14 km/h, 200 ms", synth.truth_run(28 / 3.6, 14 / 3.6, 0.2,
+                                                                   slope_of_x=lambda x: PAPER_SLOPE), PAPER_SLOPE),
+        ("paper-like 127 m, 28 → 14 km/h, 20 ms", synth.truth_run(28 / 3.6, 14 / 3.6, 0.02,
+                                                                  slope_of_x=lambda x: PAPER_SLOPE), PAPER_SLOPE),
+        ("flat 45 → 5 km/h, 20 ms", synth.truth_run(12.5, 5 / 3.6, 0.02), None),
+    ):
+        fit = cd.fit_runs(VEH, runs_of([truth], rng, slope=slope))
+        print(f"{label} ({truth[2][-1]:.0f} m, {truth[0][-1]:.1f} s): σ(C_a) {fit.sigma_c_a:.4f}, "
+              f"σ(C_r) {fit.sigma_c_r:.5f}, corr {fit.corr:+.3f}; advice: {cd.advise(VEH, fit).text}")
+
+    print("\n## 4. Table 1 in spirit: one paper-like run per tyre pressure and sampling (C_a 0.46 throughout)")
+    print("pressure  C_r true | 20 ms: C_a ± σ        C_r ± σ           | 200 ms: C_a ± σ       C_r ± σ")
+    sig_cr, sig_ca = {}, {}
+    for kpa, c_r in ((300, 0.032), (260, 0.033), (200, 0.035)):
+        row = [f"{kpa:>4} kPa  {c_r:.3f}   "]
+        for dt in (0.02, 0.2):
+            truth = synth.truth_run(28 / 3.6, 14 / 3.6, dt, c_r=c_r, slope_of_x=lambda x: PAPER_SLOPE)
+            fit = cd.fit_runs(VEH, runs_of([truth], rng, slope=PAPER_SLOPE))
+            sig_cr[dt], sig_ca[dt] = fit.sigma_c_r, fit.sigma_c_a
+            row.append(f"| {fit.c_a:.3f} ± {fit.sigma_c_a:.3f}   {fit.c_r:.4f} ± {fit.sigma_c_r:.4f}   ")
+        print("".join(row))
+    print("paper Table 1: C_a 0.482/0.460 (300 kPa, 20/200 ms), 0.442/0.471 (260), 0.437/0.423 (200); "
+          "C_r 0.032, 0.033, 0.035")
+    for dt in (0.02, 0.2):
+        d = math.sqrt(2) * sig_cr[dt]
+        print(f"{1000 * dt:.0f} ms: σ of a C_r difference between two runs {d:.4f} → 300 vs 260 kPa (0.001) is "
+              f"{0.001 / d:.1f}σ, 300 vs 200 kPa (0.003) is {0.003 / d:.1f}σ")
+    spread = {dt: np.std([t[i] for t in PAPER_TABLE1.values()], ddof=1) for i, dt in enumerate((0.02, 0.2))}
+    print("the paper's C_a over the three pressures: sd " + ", ".join(
+        f"{spread[dt]:.3f} at {1000 * dt:.0f} ms (one run's σ(C_a) here {sig_ca[dt]:.3f}, σ_v {NOISE} m/s)"
+        for dt in (0.02, 0.2)) + "; σ scales with σ_v")
+
+
+def _z(fit: cd.CoastFit) -> np.ndarray:
+    return np.abs([(fit.c_a - C_A) / fit.sigma_c_a, (fit.c_r - C_R) / fit.sigma_c_r])
+
+
+if __name__ == "__main__":
+    main()
