@@ -8,6 +8,12 @@ from pathlib import Path
 
 from biro_core.errors import BiroInputError, printable, read_utf8
 
+# `biro` sub-commands of this module (entry-point group biro.commands in pyproject.toml): name -> help
+HELP = {
+    "launch": "start the ROS 2 node graph, live or replaying a log or bag (§6)",
+    "export": "write a recorded bag as telemetry CSV (§6)",
+}
+
 
 def _rate(text: str) -> float:
     try:

@@ -9,6 +9,12 @@ from pathlib import Path
 
 from biro_core.errors import BiroInputError, printable
 
+# `biro` sub-commands of this module (entry-point group biro.commands in pyproject.toml): name -> help
+HELP = {
+    "dem": "terrain height from elevation tiles (§5)",
+    "elevation": "fuse barometer, DEM and GNSS into altitude and slope (§5)",
+}
+
 
 def add_dem_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("lat", type=float, help="latitude, degrees north (WGS84)")
