@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import importlib.metadata
 import os
@@ -10,8 +11,12 @@ import sys
 
 from biro_core.errors import BiroInputError, printable
 
-# name -> (module, one-line help). Each module defines add_arguments(parser) and run(args) -> int.
-COMMANDS: dict[str, tuple[str, str]] = {
+# The core's own commands: name -> (module, one-line help). Each module defines add_arguments(parser)
+# and run(args) -> int (or add_<name>_arguments / run_<name> when one module serves two commands).
+# The packages above the core add theirs through the entry-point group `biro.commands` (pyproject.toml:
+# name = module); such a module says its commands' help in a dict HELP. So the core names no module of
+# theirs (biro_core imports no other biro_* package, not even by a string).
+CORE_COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("biro_core.commands.simulate", "simulate a ride of the virtual car (contract §4)"),
     "diagnose": ("biro_core.commands.diagnose", "compare model and measurement, rank missing effects (§3)"),
     "fit": ("biro_core.commands.fit", "calibrate a profile's parameters on rides"),
@@ -20,15 +25,29 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "breakdown": ("biro_core.commands.breakdown", "energy by effect and the crew-mass study (paper Figs. 17-18)"),
     "coastdown": ("biro_core.commands.coastdown", "fit C_a and C_r on coast-down runs, with σ and the runs to drive (§9)"),
     "effects": ("biro_core.commands.effects", "list the effect catalog: parameters, units, defaults, bounds (§2)"),
-    "dem": ("biro_elevation.cli", "terrain height from elevation tiles (§5)"),
-    "elevation": ("biro_elevation.cli", "fuse barometer, DEM and GNSS into altitude and slope (§5)"),
-    "launch": ("biro_bringup.cli", "start the ROS 2 node graph, live or replaying a log or bag (§6)"),
-    "export": ("biro_bringup.cli", "write a recorded bag as telemetry CSV (§6)"),
 }
 
 
+COMMANDS_GROUP = "biro.commands"
+
+
+@functools.cache
+def commands() -> dict[str, tuple[str, str]]:
+    """Every sub-command: the core's, then those registered by the packages above it (help from their HELP)."""
+    table = dict(CORE_COMMANDS)
+    for ep in sorted(importlib.metadata.entry_points(group=COMMANDS_GROUP), key=lambda e: e.name):
+        if ep.name in table:
+            continue
+        try:
+            help_text = getattr(importlib.import_module(ep.value), "HELP", {}).get(ep.name, "")
+        except ImportError as exc:  # a package that cannot load here: the command says why when called
+            help_text = f"(unavailable: {printable(exc, 120)})"
+        table[ep.name] = (ep.value, help_text)
+    return table
+
+
 def _module(name: str):
-    return importlib.import_module(COMMANDS[name][0])
+    return importlib.import_module(commands()[name][0])
 
 
 def version() -> str:
@@ -43,7 +62,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="biro", description="Energy estimation for the Estrima Biro.")
     parser.add_argument("--version", action="version", version=f"biro {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (_mod, help_text) in COMMANDS.items():
+    for name, (_mod, help_text) in commands().items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         if only == name:
             mod = _module(name)
@@ -54,7 +73,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    command = argv[0] if argv and argv[0] in COMMANDS else None
+    command = argv[0] if argv and argv[0] in commands() else None
     try:
         parser = build_parser(only=command)
         args = parser.parse_args(argv)
