@@ -52,6 +52,8 @@ def smooth_derivative(
     if n < 3 or window_s <= 0:
         return y.copy(), np.gradient(y, t) if n > 1 else np.zeros_like(y)
     dt_med = float(np.median(np.diff(t))) if n > 1 else 1.0
+    if not dt_med > 0.0:  # most samples share their time stamp: no rate can be told from them
+        return y.copy(), np.full_like(y, np.nan)
     half = max(1, int(round(0.5 * window_s / max(dt_med, 1e-6))))
     if half < 2 and np.allclose(np.diff(t), dt_med, rtol=1e-3):
         return y.copy(), np.gradient(y, t)

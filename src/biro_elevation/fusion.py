@@ -71,6 +71,9 @@ def travelled_distance(t_s: np.ndarray, speed: np.ndarray | None, cfg: FusionCon
         return np.full(n, np.nan)
     v = np.asarray(speed, float).copy()
     good = np.isfinite(v) & (v >= 0)
+    if not good.any():  # only negative or infinite speeds: no distance from the wheels
+        warnings.append("speed_mps: no finite value >= 0, wheel distance unknown")
+        return np.full(n, np.nan)
     if (~good).any():
         i = np.arange(n)
         v = np.interp(i, i[good], v[good])

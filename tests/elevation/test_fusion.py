@@ -445,3 +445,22 @@ def test_accelerometer_slope_is_zero_for_a_flat_road_under_acceleration():
     assert abs(np.nanmedian(z) - np.sin(np.arctan(0.04))) < 1e-3
     # standing: no slope from the accelerometer at all
     assert np.isnan(F.accel_slope(t, np.zeros_like(t), a, F.FusionConfig())).all()
+
+
+@pytest.mark.parametrize(
+    "column, values",
+    [("t_s", 0.0), ("speed_mps", -1.0), ("speed_mps", np.inf), ("pressure_pa", 1e12), ("lat_deg", np.nan)],
+)
+def test_degenerate_columns_are_warnings_not_exceptions(column, values):
+    """All time stamps equal (no rate for the accelerometer's dv/dt), only negative or infinite
+    speeds (no wheel distance), absurd pressures, no position: fuse_ride says so and goes on."""
+    n = 50
+    rng = np.random.default_rng(0)
+    cols = {
+        "t_s": np.arange(n) * 0.1, "speed_mps": np.full(n, 5.0), "pressure_pa": 97_000 + rng.normal(0, 1, n),
+        "ambient_temp_c": np.full(n, 10.0), "lat_deg": 49.95 + np.arange(n) * 1e-5, "lon_deg": np.full(n, 11.57),
+        "gnss_alt_m": np.full(n, 340.0), "pdop": np.full(n, 2.0), "accel_long_mps2": np.zeros(n),
+    }
+    cols[column] = np.full(n, values)
+    r = F.fuse_ride(cols, None)
+    assert len(r.slope) == n and r.warnings
