@@ -410,7 +410,8 @@ def step_detection(work: Path, docs: Docs) -> None:
         if below:
             b = max(below)
             v[f"detection-{effect}_below"] = f"{b[0]:g} {units[effect]}: {b[1]}/{b[2]}"
-    docs.blocks["detection-output"] = "```\n" + text.rstrip() + "\n```\n"
+    kept = "\n".join(line for line in text.rstrip().splitlines() if not line.startswith("study time"))
+    docs.blocks["detection-output"] = "```\n" + kept + "\n```\n"  # without its run time: no churn
     docs.made.add("detection")
 
 
