@@ -275,3 +275,25 @@ def test_tum_can_heating_standby_rule_and_acceleration(tmp_path: Path) -> None:
         else:
             np.testing.assert_allclose(tel.column("aux_power_w"), 500.0)
             assert tel.meta["aux_source"] == "Heating Power CAN [kW] + AirCon Power [kW]"
+
+
+def test_import_writes_a_filled_stretch_to_the_metadata(tmp_path: Path) -> None:
+    """A hole in a log filled by linear interpolation (all of speed, voltage and current on straight
+    lines for 40 s while the current rises): reported and written to `fills_t_s`; the noisy rest is not."""
+    rng = np.random.default_rng(1)
+    n = 1200
+    t = np.arange(n) * 0.1
+    v = 8 + rng.normal(0, 0.05, n)
+    u = 380 + rng.normal(0, 0.2, n)
+    i = 30 + rng.normal(0, 2.0, n)
+    a, b = 300, 700  # 30.0 .. 70.0 s
+    i[b] = i[a] + 25.0
+    for x in (v, u, i):
+        x[a : b + 1] = np.linspace(x[a], x[b], b - a + 1)
+    path = tmp_path / "filled.csv"
+    rows = "\n".join(f"{t[k]:.1f},{v[k]:.4f},{u[k]:.3f},{i[k]:.3f}" for k in range(n))
+    path.write_text("t_s,speed_mps,battery_voltage_v,battery_current_a\n" + rows + "\n")
+    res = import_ride(path)
+    assert res.telemetry.meta["fills_t_s"] == "30.0-70.0"
+    assert any("filled in on straight lines" in note for note in res.notes)
+    assert "splices_t_s" not in res.telemetry.meta and "gaps_t_s" not in res.telemetry.meta
