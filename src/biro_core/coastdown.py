@@ -187,6 +187,53 @@ def run_from_ride(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | No
                     air_density=rho, slope=slope, heading_rad=heading, note=note)
 
 
+MIN_SEGMENT_S = 5.0  # a coasting stretch shorter than this holds too little to fit
+MIN_SEGMENT_DROP_MPS = 1.0  # ... and one whose speed changes less than this
+EDGE_S = 0.3  # cut from both ends of a found segment: the current and the pedals lag each other
+
+
+def detect_segments(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | None = None) -> list[CoastRun]:
+    """Coast-down segments in an ordinary ride: stretches with no traction (`--detect`).
+
+    No traction = the battery current within the tolerance of `traction_mask` around the standstill
+    draw (the median current while the car stands, below the profile's standstill speed), neither
+    pedal pressed where logged, the speed above MIN_SPEED_MPS; kept when ≥ MIN_SEGMENT_S long and the
+    speed changes by ≥ MIN_SEGMENT_DROP_MPS. Slope, heading and ρ as for a run (`prepare_ride`)."""
+    veh = veh or vehicle_of(profile)
+    prep = prepare_ride(tel, profile)
+    tel = prep.telemetry
+    t = np.asarray(tel.columns["t_s"], dtype=float)
+    v = np.asarray(tel.columns["speed_mps"], dtype=float)
+    amp = np.asarray(tel.columns["battery_current_a"], dtype=float)
+    standing = v <= profile.vehicle["standstill_speed_mps"]
+    if standing.sum() < 5:
+        raise BiroInputError(f"{name}: the car never stands in the ride, so its standstill draw is unknown; "
+                             "--detect needs a few seconds at standstill")
+    base = float(np.median(amp[standing]))
+    mad = float(np.median(np.abs(amp[standing] - base)))
+    tol = max(4 * 1.4826 * mad, 0.01 * profile.battery["max_discharge_current_a"])
+    coast = (np.abs(amp - base) <= tol) & (v > MIN_SPEED_MPS)
+    for col in ("accel_pedal", "brake_pedal"):
+        if tel.has(col):
+            coast &= np.nan_to_num(np.asarray(tel.columns[col], dtype=float)) <= 0.02
+    rho_all = prep.inputs.air_density
+    found = []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], coast.astype(int), [0]])))
+    for i0, i1 in zip(edges[::2], edges[1::2]):
+        keep = (t >= t[i0] + EDGE_S) & (t <= t[i1 - 1] - EDGE_S)
+        idx = np.flatnonzero(keep)
+        if idx.size < 10 or t[idx[-1]] - t[idx[0]] < MIN_SEGMENT_S or np.ptp(v[idx]) < MIN_SEGMENT_DROP_MPS:
+            continue
+        rho = veh.default_air_density if rho_all is None else float(np.mean(np.asarray(rho_all)[idx]))
+        found.append(CoastRun(
+            name=f"{name}@{t[idx[0]]:.1f}–{t[idx[-1]]:.1f} s", t_s=t[idx], speed_mps=v[idx],
+            mass_kg=veh.vehicle_mass_kg + tel.crew_mass_kg, air_density=rho,
+            slope=prep.inputs.slope[idx] if prep.slope_source != "none" else None,
+            heading_rad=prep.inputs.heading[idx] if prep.inputs.heading is not None else None,
+            note=f"found in an ordinary ride: current {base:.1f} ± {tol:.1f} A (standstill draw), no pedal"))
+    return found
+
+
 # --- the model of one run -----------------------------------------------------------------------
 
 
@@ -304,6 +351,7 @@ class CoastFit:
     fitted: list[np.ndarray]
     iterations: int
     notes: list[str] = field(default_factory=list)
+    weights: list[float] = field(default_factory=list)  # each run's share of the information on C_a
 
     @property
     def half_width_c_a_95(self) -> float:
@@ -417,12 +465,28 @@ def fit_runs(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None = None, m
     if not fit_wind:
         notes.append("no runs in opposite directions (with a heading): a steady wind is not separated from C_a")
     elapsed = 1000.0 * (time.perf_counter() - started)
+    weights = _weights(jac, runs, fit_wind)
     return CoastFit(
         c_a=float(theta[0]), c_r=float(theta[1]), sigma_c_a=float(sig[0]), sigma_c_r=float(sig[1]), corr=corr,
         wind_mps=float(theta[-1]) if fit_wind else None, sigma_wind_mps=float(sig[-1]) if fit_wind else None,
         v0=[float(x) for x in theta[2:2 + len(runs)]], cov=cov, info=jtj / s2, noise_mps=math.sqrt(s2),
         rmse_speed_mps=math.sqrt(ssr / n), fit_ms=elapsed, runs=runs, fitted=fitted, iterations=it, notes=notes,
+        weights=weights,
     )
+
+
+def _weights(jac: np.ndarray, runs: list[CoastRun], fit_wind: bool) -> list[float]:
+    """Each run's share of the information on C_a, its own start speed eliminated (Schur complement)."""
+    shared = [0, 1] + ([jac.shape[1] - 1] if fit_wind else [])
+    info, row = [], 0
+    for k, r in enumerate(runs):
+        block = jac[row:row + r.t_s.size]
+        row += r.t_s.size
+        jc, jv = block[:, shared], block[:, 2 + k]
+        reduced = jc.T @ jc - np.outer(jc.T @ jv, jv @ jc) / max(float(jv @ jv), 1e-300)
+        info.append(max(float(reduced[0, 0]), 0.0))
+    total = sum(info)
+    return [i / total if total > 0 else 1.0 / len(runs) for i in info]
 
 
 # --- advice: which runs to drive -----------------------------------------------------------------
@@ -534,8 +598,8 @@ def to_json(fit: CoastFit, plan: Plan) -> dict:
         "run_details": [
             {"name": r.name, "v_start_mps": round(v0, 4), "v_end_mps": round(float(f[-1]), 4),
              "duration_s": round(float(r.t_s[-1]), 3), "samples": int(r.t_s.size),
-             "integrator": "closed form" if _closed_form_ok(r) else "rk4", "note": r.note}
-            for r, v0, f in zip(fit.runs, fit.v0, fit.fitted)
+             "integrator": "closed form" if _closed_form_ok(r) else "rk4", "weight": round(wt, 4), "note": r.note}
+            for r, v0, f, wt in zip(fit.runs, fit.v0, fit.fitted, fit.weights)
         ],
         "notes": fit.notes,
     }

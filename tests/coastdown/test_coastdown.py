@@ -186,3 +186,53 @@ def test_json_has_every_contract_field_and_the_plot_is_drawn(tmp_path):
 def test_a_profile_without_frontal_area_is_refused():
     with pytest.raises(BiroInputError, match="frontal_area_m2"):
         cd.vehicle_of(load_profile("bmw_i3"))
+
+
+def _ordinary_ride(rng, dt=0.1):
+    """Stand, drive up to speed (traction), coast (standstill draw), brake (recuperation), stand; twice."""
+    ts, vs, amps, t0 = [], [], [], 0.0
+
+    def add(t, v, a):
+        nonlocal t0
+        ts.append(t0 + t)
+        vs.append(v)
+        amps.append(a)
+        t0 = float(ts[-1][-1]) + dt
+
+    coasts = []
+    for v_top, v_low in ((12.5, 15 / 3.6), (10.0, 8 / 3.6)):
+        t = np.arange(0, 5, dt)
+        add(t, np.zeros(t.size), np.full(t.size, 1.5))
+        t = np.arange(0, 20, dt)
+        add(t, v_top * t / t[-1], np.full(t.size, 45.0))
+        tc, vc, _x = synth.truth_run(v_top, v_low, dt)
+        coasts.append((t0, t0 + tc[-1], v_top, v_low))
+        add(tc, vc, np.full(tc.size, 1.5))
+        t = np.arange(0, 4, dt)
+        add(t, np.maximum(v_low * (1 - t / t[-1]), 0.0), np.full(t.size, -15.0))
+    t = np.arange(0, 5, dt)
+    add(t, np.zeros(t.size), np.full(t.size, 1.5))
+    t, v, amp = np.concatenate(ts), np.concatenate(vs), np.concatenate(amps)
+    noisy = np.maximum(v + rng.normal(0, NOISE, t.size) * (v > 0), 0.0)
+    return synth.telemetry(t, noisy, current=amp + rng.normal(0, 0.1, t.size), source="ride.csv"), coasts
+
+
+def test_detect_finds_the_coasting_stretches_of_an_ordinary_ride(tmp_path, capsys):
+    rng = np.random.default_rng(21)
+    tel, coasts = _ordinary_ride(rng)
+    found = cd.detect_segments(tel, PROFILE, "ride.csv", VEH)
+    assert len(found) == 2
+    for run, (start, end, v_top, v_low) in zip(found, coasts):
+        assert run.speed_mps.max() == pytest.approx(v_top, abs=0.3)
+        assert run.speed_mps.min() == pytest.approx(v_low, abs=0.3)
+        assert run.t_s[-1] == pytest.approx(end - start - 2 * cd.EDGE_S, abs=0.3)
+    fit = cd.fit_runs(VEH, found)
+    assert abs(fit.c_a - C_A) < 3 * fit.sigma_c_a and abs(fit.c_r - C_R) < 3 * fit.sigma_c_r
+    assert sum(fit.weights) == pytest.approx(1.0) and fit.weights[0] > fit.weights[1]  # the longer, faster one
+    path = _write(tmp_path, "ride.csv", tel)
+    out = tmp_path / "d.json"
+    assert main(["coastdown", "--detect", path, "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["runs"] == 2
+    assert capsys.readouterr().out.count("weight in the fit") == 2
+    # the same ride as a coast-down run is refused: it has traction in it
+    assert main(["coastdown", path]) == 2

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from biro_core import coastdown
+from biro_core.errors import BiroInputError
 from biro_core.profile import load_profile
 from biro_core.ride import load_ride
 
@@ -20,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", default="biro", help="vehicle profile (bundled name or YAML; default biro)")
     parser.add_argument("--json", metavar="OUT.json", help="write the result as JSON (contract §9)")
     parser.add_argument("--plot", metavar="OUT.png", help="speed measured and fitted, residuals, 95 %% ellipse")
+    parser.add_argument("--detect", action="store_true",
+                        help="the RUNs are ordinary rides: fit the stretches with no traction found in them")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,11 +31,23 @@ def run(args: argparse.Namespace) -> int:
     runs = []
     for path in args.runs:
         name = Path(path).name
+        if args.detect:
+            found = coastdown.detect_segments(load_ride(path), profile, name, veh)
+            print(f"read {path}: {len(found)} coast-down segment(s)", file=sys.stderr)
+            runs += found
+            continue
         runs.append(coastdown.run_from_ride(load_ride(path), profile, name, veh))
         r = runs[-1]
         print(f"read {path}: {r.t_s[-1]:.1f} s, {3.6 * r.speed_mps[0]:.0f} → {3.6 * r.speed_mps[-1]:.0f} km/h"
               + (f"; {r.note}" if r.note else ""), file=sys.stderr)
+    if not runs:
+        raise BiroInputError(f"no stretch without traction of at least {coastdown.MIN_SEGMENT_S:.0f} s found in "
+                             f"{', '.join(Path(p).name for p in args.runs)}")
     fit = coastdown.fit_runs(veh, runs)
+    if args.detect:
+        for r, w in zip(fit.runs, fit.weights):
+            print(f"segment {r.name}: {3.6 * r.speed_mps.max():.0f} → {3.6 * r.speed_mps.min():.0f} km/h, "
+                  f"{r.t_s[-1]:.1f} s, weight in the fit {100 * w:.0f} %")
     plan = coastdown.advise(veh, fit)
     z = coastdown.Z95_1D
     print(f"C_a = {fit.c_a:.4f} ± {fit.sigma_c_a:.4f} (1σ; ±{z * fit.sigma_c_a:.4f} at 95 %)")
