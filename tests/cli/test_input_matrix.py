@@ -43,6 +43,8 @@ COMMANDS: dict[str, list[str]] = {
     "launch --replay": ["launch", "--replay", "{IN}"],
     "launch --params": ["launch", "--params", "{IN}"],
     "launch --graph": ["launch", "--graph", "{IN}"],
+    "coastdown": ["coastdown", "{IN}", "--json", "{OUT}/c.json"],
+    "coastdown --profile": ["coastdown", "{CSV}", "--profile", "{IN}"],
 }
 
 # cells that must work (the rest may refuse, with one line and exit 2)
