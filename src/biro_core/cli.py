@@ -25,6 +25,7 @@ CORE_COMMANDS: dict[str, tuple[str, str]] = {
     "breakdown": ("biro_core.commands.breakdown", "energy by effect and the crew-mass study (paper Figs. 17-18)"),
     "coastdown": ("biro_core.commands.coastdown", "fit C_a and C_r on coast-down runs, with σ and the runs to drive (§9)"),
     "effects": ("biro_core.commands.effects", "list the effect catalog: parameters, units, defaults, bounds (§2)"),
+    "mpc": ("biro_core.commands.mpc", "eco-driving MPC in closed loop on the virtual car, PID beside it (§7)"),
 }
 
 

@@ -117,11 +117,12 @@ def simulate(
     ambient_temp_c: float = 15.0,
     pressure_sea_level_pa: float = 101325.0,
     gains: PidGains | None = None,
+    driver: PidDriver | None = None,
 ) -> SimResult:
     """Drive `cycle` (biro_core.cycles.Cycle) with the PID driver through `model` (the virtual car)."""
     crew = model.profile.vehicle["crew_mass_kg"] if crew_mass_kg is None else float(crew_mass_kg)
     limits = DriveLimits.from_profile(model.profile)
-    driver = PidDriver(limits, gains)
+    driver = driver or PidDriver(limits, gains)  # any object with PidDriver's `command` (e.g. the MPC)
     t_end = float(cycle.t_s[-1])
     t = np.arange(0.0, t_end + 0.5 * dt, dt)
     n = t.size

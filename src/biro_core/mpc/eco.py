@@ -1,0 +1,148 @@
+"""Eco driving: the least cell energy within ±band of the reference, with its stops and its distance.
+
+The model's power is not smooth: the motors' speed loss appears only while they drive, recuperation
+stops at the regen force limit (friction brakes beyond, free in power but wasted in kinetic energy)
+and at the SOC gate, and a slow motor cannot recuperate through its own loss. An interior-point
+solver on that surface (IPOPT, warm-started, on the same model through the CasADi ops) failed 369 of
+976 steps on ECE-15 at a 40 ms median. A dynamic programme does not care: on a grid of speeds inside
+the band at each control step, every transition v[k] → v[k+1] is priced by the model itself
+(`MpcPhysics.cell_power_np`: `Model.point` + eq. 6 on numpy tables), infeasible ones (beyond the
+profile's drive force, drive power or brake force) are excluded, and the distance is kept by a
+multiplier λ (J/m) found by bisection, so the plan covers exactly the distance the reference covers:
+
+    min Σ_k [ P_cell(v[k], a[k]) + w·a[k]² ]·dt − λ·Σ_k dt·(v[k] + v[k+1])/2
+
+The horizon ends at the first stop it reaches (there the plan must stand, at the stop's distance)
+or at its length (there it must be where the reference is). The same programme over a whole cycle,
+stop to stop, is the offline optimum (`offline_optimum`), the limit a closed loop can approach.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from biro_core.mpc.physics import MpcPhysics
+from biro_core.mpc.plan import Plan, SolveFailure
+from biro_core.mpc.reference import Reference
+
+ACCEL_REACH = 1.0  # m/s², how fast the car is assumed to regain a band it is below
+DECEL_REACH = 5.0  # m/s², how fast it can come down to a band it is above
+
+
+@dataclass
+class EcoSettings:
+    """Speed grid points per step, the acceleration penalty (J per (m/s²)² and s), bisection steps."""
+
+    grid: int = 31
+    accel_weight: float = 100.0
+    bisections: int = 16
+    lam_range: tuple[float, float] = (-1500.0, 3000.0)  # J/m
+
+
+def reachable_band(lo: np.ndarray, hi: np.ndarray, v0: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The band widened where the car cannot be inside it yet (it is below or above it now)."""
+    return np.minimum(lo, v0 + ACCEL_REACH * t), np.maximum(hi, np.maximum(0.0, v0 - DECEL_REACH * t))
+
+
+def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slope: np.ndarray, dt: float,
+                distance_m: float, soc: float, bias_n: float = 0.0, settings: EcoSettings | None = None
+                ) -> tuple[np.ndarray, float]:
+    """The least-energy speeds v[0..K] (v[0] = v0) within [lo[k], hi[k]] (k = 1..K) covering `distance_m`
+    (as close as the band allows); slope[k] at the K steps. Returns (speeds, λ)."""
+    cfg = settings or EcoSettings()
+    k_n = lo.size
+    grid = np.linspace(0.0, 1.0, cfg.grid)
+    nodes = np.vstack([np.full(cfg.grid, v0), lo[:, None] + (hi - lo)[:, None] * grid[None, :]])  # (K+1, G)
+    vc, vn = nodes[:-1, :, None], nodes[1:, None, :]
+    accel = (vn - vc) / dt
+    m = phys.eff_mass
+    power = phys.cell_power_np(vc, accel + bias_n / m, slope[:, None, None], soc)
+    force = m * accel + bias_n + phys.resist_np(vc, slope[:, None, None])
+    lim = phys.limits
+    avail = np.vectorize(lim.drive_force_available)(nodes[:-1])[:, :, None]
+    bad = (force > avail + 1e-6) | (force < -lim.max_brake_force_n)
+    cost = np.where(bad, np.inf, (power + cfg.accel_weight * accel**2) * dt)
+    step = 0.5 * dt * (vc + vn)
+    step = np.broadcast_to(step, cost.shape)
+
+    def path(lam: float) -> tuple[np.ndarray, float]:
+        value = np.zeros(cfg.grid)
+        choice = np.empty((k_n, cfg.grid), dtype=np.intp)
+        for k in range(k_n - 1, -1, -1):
+            q = cost[k] - lam * step[k] + value[None, :]
+            choice[k] = np.argmin(q, axis=1)
+            value = q[np.arange(cfg.grid), choice[k]]
+        if not np.isfinite(value[0]):
+            raise SolveFailure("eco plan: no feasible speeds within the band and the car's limits")
+        idx = np.empty(k_n + 1, dtype=np.intp)
+        idx[0] = 0
+        for k in range(k_n):
+            idx[k + 1] = choice[k, idx[k]]
+        speeds = nodes[np.arange(k_n + 1), idx]
+        return speeds, float(np.sum(0.5 * dt * (speeds[1:] + speeds[:-1])))
+
+    lo_l, hi_l = cfg.lam_range
+    best = None
+    for _ in range(cfg.bisections):
+        lam = 0.5 * (lo_l + hi_l)
+        speeds, dist = path(lam)
+        if best is None or abs(dist - distance_m) < abs(best[1] - distance_m):
+            best = (speeds, dist, lam)
+        if dist < distance_m:
+            lo_l = lam
+        else:
+            hi_l = lam
+    return best[0], best[2]
+
+
+class EcoMpc:
+    """The receding-horizon eco controller: the programme above on the next `horizon_s` each step."""
+
+    mode = "eco"
+
+    def __init__(self, physics: MpcPhysics, ref: Reference, horizon_s: float, dt: float, soc: float = 0.8,
+                 settings: EcoSettings | None = None) -> None:
+        self.phys, self.ref, self.dt = physics, ref, dt
+        self.n = max(2, int(round(horizon_s / dt)))
+        self.settings = settings or EcoSettings()
+        self.soc = soc
+
+    def solve(self, v0: float, d0: float, t0: float, bias_n: float, f_prev: float) -> Plan:
+        dt, ref = self.dt, self.ref
+        tk = t0 + dt * np.arange(1, self.n + 1)
+        stand = ref.standing(tk)
+        k_n = int(np.argmax(stand)) + 1 if stand.any() else self.n  # end at the first stop in sight
+        tk = tk[:k_n]
+        lo, hi = reachable_band(*ref.band(tk), v0, tk - t0)
+        target = float(ref.distance(tk[-1])) - d0
+        d_ref = ref.distance(np.concatenate([[t0], tk[:-1]]))
+        slope = ref.slope(d0 + d_ref - d_ref[0])
+        speeds, _lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n, self.settings)
+        accel = np.diff(speeds) / dt
+        force = self.phys.eff_mass * accel + bias_n + self.phys.resist_np(speeds[:-1], slope)
+        return Plan(t0, dt, force, speeds)
+
+
+def offline_optimum(phys: MpcPhysics, ref: Reference, dt: float, soc: float = 0.8,
+                    settings: EcoSettings | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The same programme over the whole cycle, stop to stop: (t, v) at the control steps, the limit of
+    the closed loop (it knows the whole cycle and the car exactly when `phys` is the car's model)."""
+    t = np.arange(0.0, ref.t_end + 1e-9, dt)
+    v = np.zeros_like(t)
+    stand = ref.standing(t)
+    edges = np.flatnonzero(np.diff(stand.astype(int)))
+    starts = [i for i in edges if stand[i] and not stand[i + 1]]  # last standing sample before moving
+    for i0 in starts:
+        nxt = np.flatnonzero(stand[i0 + 1 :])
+        i1 = i0 + 1 + (int(nxt[0]) if nxt.size else t.size - i0 - 2)
+        tk = t[i0 + 1 : i1 + 1]
+        lo, hi = ref.band(tk)
+        if not stand[i1]:
+            lo[-1] = hi[-1] = float(ref.speed(tk[-1]))
+        target = float(ref.distance(tk[-1]) - ref.distance(t[i0]))
+        slope = ref.slope(ref.distance(t[i0:i1]))
+        speeds, _ = plan_speeds(phys, 0.0, lo, hi, slope, dt, target, soc, 0.0, settings)
+        v[i0 : i1 + 1] = speeds
+    return t, v
