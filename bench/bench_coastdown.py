@@ -98,6 +98,18 @@ def gekko_fit(python: str, truth_noisy: list[tuple[np.ndarray, np.ndarray]]) -> 
     return out
 
 
+def fit_v0_held(runs: list[cd.CoastRun]) -> np.ndarray:
+    """C_a, C_r with every run's start speed fixed at its first measured sample (the paper's eq. 11 as
+    GEKKO IMODE=5 solves it: the first measurement is the initial state), by scipy on the same model."""
+    from scipy.optimize import least_squares
+
+    def res(p):
+        return np.concatenate([r.speed_mps - cd._run_model(VEH, r, p[0], p[1], float(r.speed_mps[0]), 0.0)[0]
+                               for r in runs])
+
+    return least_squares(res, [VEH.c_a0, VEH.c_r0], x_scale=[0.1, 0.001]).x
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=200)
@@ -126,6 +138,9 @@ def main() -> None:
                 print(f"  GEKKO IMODE=5 remote=False, same runs ({g['n']} samples each): C_a {g['c_a']:.4f}, "
                       f"C_r {g['c_r']:.5f}; {g['s']:.2f} s build+solve, {g['wall_s']:.2f} s with start-up "
                       f"→ {1000 * g['s'] / med:.0f}× ours; the paper: 45.7 s (20 ms), 0.41 s (200 ms)")
+            held = fit_v0_held(runs)
+            print(f"  ours with each start speed held at its first (noisy) sample, as that GEKKO set-up does: "
+                  f"C_a {held[0]:.4f}, C_r {held[1]:.5f}")
     if not gekko_ok:
         print(f"  (GEKKO not compared: no interpreter at {args.gekko})")
 
@@ -142,6 +157,16 @@ def main() -> None:
         w1, w3 = (z <= 1).mean(axis=0), (z <= 3).mean(axis=0)
         print(f"{label}: within 1σ C_a {100 * w1[0]:.1f} %, C_r {100 * w1[1]:.1f} %; "
               f"within 3σ C_a {100 * w3[0]:.1f} %, C_r {100 * w3[1]:.1f} %")
+
+    seeds = min(args.seeds, 100)
+    truth = synth.truth_run(28 / 3.6, 14 / 3.6, 0.02, slope_of_x=lambda x: PAPER_SLOPE)
+    ours, held = [], []
+    for _ in range(seeds):
+        runs = runs_of([truth], rng, slope=PAPER_SLOPE)
+        ours.append(cd.fit_runs(VEH, runs).c_a)
+        held.append(fit_v0_held(runs)[0])
+    print(f"spread of C_a over {seeds} seeds, one paper-like run at 20 ms: start speed fitted sd "
+          f"{np.std(ours, ddof=1):.4f}, start speed held at the first sample sd {np.std(held, ddof=1):.4f}")
 
     print("\n## 3. what one run can tell (σ from the fit's covariance, one noisy realisation)")
     for label, truth, slope in (
