@@ -26,6 +26,7 @@ CORE_COMMANDS: dict[str, tuple[str, str]] = {
     "coastdown": ("biro_core.commands.coastdown", "fit C_a and C_r on coast-down runs, with σ and the runs to drive (§9)"),
     "effects": ("biro_core.commands.effects", "list the effect catalog: parameters, units, defaults, bounds (§2)"),
     "mpc": ("biro_core.commands.mpc", "eco-driving MPC in closed loop on the virtual car, PID beside it (§7)"),
+    "predict": ("biro_core.commands.predict", "energy and range of a route before and while driving (§8)"),
 }
 
 

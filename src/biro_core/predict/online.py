@@ -1,0 +1,173 @@
+"""Online refinement: a Kalman filter (filterpy) over what the route could not tell, read from the residual.
+
+States x (random walks; x = 0 is the before-the-ride prediction):
+- x[0] extra auxiliary power, W (a heater switched on, a cold cabin, the 12 V network): mean-reverting
+  with AUX_TAU_S (a cabin warmed up needs less), in the filter and in the forecast of the rest;
+- x[1] road-load factor − 1 (wet road, tyres, wind): multiplies the road-load power F_road·v;
+- x[2] speed factor − 1: the driver's pace over the planned one.
+
+Measurements, from the samples driven so far:
+- every RESIDUAL_WINDOW_S: the mean of measured − modelled battery power − the learned unseen load
+  (the residual the dynamics node computes), z = x[0] + x[1]·mean(F_road·v) + noise, R from the
+  history's window residuals;
+- every SPEED_WINDOW_S: planned over driven time for the distance covered, z = x[2] + noise.
+
+The rest of the ride is re-predicted from the plan's tables (no physics evaluation per update), and
+its variance is J·P·Jᵀ (J = ∂E_rest/∂x) plus the part of the before-ride spread the states do not
+represent, which shrinks with the energy still to come.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from biro_core.predict.hybrid import (
+    AUX_TAU_S,
+    RESIDUAL_WINDOW_S,
+    SPEED_FACTORS,
+    Z90,
+    Estimate,
+    Plan,
+    Predictor,
+    physics_power,
+    range_km,
+)
+from biro_core.ride import PreparedRide, prepare_ride
+from biro_core.telemetry import Telemetry
+
+SPEED_WINDOW_S = 60.0
+SIGMA_ROAD = 0.1  # prior spread of the road-load factor
+Q_AUX_W2_PER_S = 30.0**2  # how fast the extra aux load may change (a heater switched on: caught in ~1 min)
+Q_ROAD_PER_S = 0.002**2
+Q_SPEED_PER_S = 0.004**2
+R_SPEED = 0.5**2  # one minute's pace against the plan: traffic lights make it noisy
+CHECKPOINTS = (0.10, 0.25, 0.50, 0.75, 0.90)
+
+
+class OnlineRefiner:
+    """Feed it measured windows (`update_power`, `update_speed`); ask it `estimate` at any time."""
+
+    def __init__(self, predictor: Predictor, plan: Plan) -> None:
+        self.predictor, self.plan = predictor, plan
+        kf = KalmanFilter(dim_x=3, dim_z=1)
+        kf.x = np.zeros((3, 1))
+        kf.P = np.diag([predictor.sigma_aux_w**2, SIGMA_ROAD**2, predictor.sigma_speed**2])
+        kf.F = np.eye(3)
+        self.kf = kf
+        self.updates = 0
+
+    def _predict_step(self, dt: float) -> None:
+        self.kf.F = np.diag([math.exp(-dt / AUX_TAU_S), 1.0, 1.0])
+        self.kf.Q = np.diag([Q_AUX_W2_PER_S, Q_ROAD_PER_S, Q_SPEED_PER_S]) * dt
+        self.kf.predict()
+
+    def update_power(self, residual_w: float, road_power_w: float, dt: float = RESIDUAL_WINDOW_S) -> None:
+        """One window: mean residual (measured − modelled − learned load, W) and mean F_road·v (W)."""
+        self._predict_step(dt)
+        self.kf.update(np.array([[residual_w]]), R=np.array([[self.predictor.residual_var_w2]]),
+                       H=np.array([[1.0, road_power_w, 0.0]]))
+        self.updates += 1
+
+    def update_speed(self, ratio: float) -> None:
+        """One window: planned time / driven time for the distance covered in it (1 = as planned)."""
+        self.kf.update(np.array([[ratio - 1.0]]), R=np.array([[R_SPEED]]), H=np.array([[0.0, 0.0, 1.0]]))
+
+    def _jacobian(self, d_now: float, t_now: float) -> np.ndarray:
+        x = self.kf.x[:, 0]
+        e = self.predictor.nominal_rest(self.plan, d_now, t_now, x)
+        steps = (100.0, 0.01, 0.02)
+        out = np.zeros(3)
+        for i, h in enumerate(steps):
+            xh = x.copy()
+            xh[i] += h
+            out[i] = (self.predictor.nominal_rest(self.plan, d_now, t_now, xh) - e) / h
+        return out
+
+    def estimate(self, t_now: float, d_now: float, used_j: float) -> Estimate:
+        """The whole ride's energy: what was used so far plus the rest at the filtered states."""
+        x = self.kf.x[:, 0]
+        rest = max(0.0, self.predictor.nominal_rest(self.plan, d_now, t_now, x))
+        # before + (used − planned so far, the part that counts: Predictor.used_deviation) + what the states
+        # change in the rest; with every deviation counted this is 'used so far + the rest'
+        fraction = min(1.0, d_now / self.plan.route.length_m)
+        rest_prior = max(0.0, self.predictor.nominal_rest(self.plan, d_now, t_now, np.zeros(3)))
+        before = self.plan.before.energy_j
+        counted, var_dev = self.predictor.used_deviation(fraction, used_j - (before - rest_prior), before)
+        total = max(before + counted + rest - rest_prior, used_j)
+        rest = total - used_j
+        j = self._jacobian(d_now, t_now)
+        # the plan's held-out spread for the rest of the ride from here already holds the usual spread of
+        # the loads and the pace; the states' uncertainty counts where it is larger (after a sudden change)
+        whole = self.plan.before.energy_j
+        var = max(float(j @ self.kf.P @ j), (self.predictor.rest_sigma(fraction) * whole) ** 2) + var_dev
+        sd = math.sqrt(max(var, 0.0))
+        length = self.plan.route.length_m
+        left_m = max(length - d_now, 1.0)
+        per_m = rest / left_m if rest > 0 and length - d_now > 50.0 else total / length
+        rng = None if self.plan.usable_j is None else max(0.0, self.plan.usable_j - used_j) / per_m / 1000.0
+        return Estimate(total, max(used_j, total - Z90 * sd), total + Z90 * sd, rng, fraction=fraction, t_s=t_now)
+
+
+def feed_ride(refiner: OnlineRefiner, ride: PreparedRide) -> tuple[float, float, float]:
+    """Run the filter over a prepared (partial) ride; returns (t_now, d_now, energy used so far), SI."""
+    pred, plan = refiner.predictor, refiner.plan
+    t = ride.inputs.t_s - ride.inputs.t_s[0]
+    model_p, road_p = physics_power(pred.model, ride.inputs)
+    temp = plan.route.ambient_temp_c
+    load = pred.loads.power_w(temp, t) if pred.speed is not None else np.zeros_like(t)
+    resid = ride.measured_power - model_p - load
+    w = ride.weights
+    k = np.floor(t / RESIDUAL_WINDOW_S).astype(int)
+    n = int(k[-1]) + 1
+    sw = np.bincount(k, w, n)
+    rs = np.bincount(k, w * resid, n)
+    ps = np.bincount(k, w * road_p, n)
+    per = int(round(SPEED_WINDOW_S / RESIDUAL_WINDOW_S))
+    d = ride.distance - ride.distance[0]
+    t_plan_row = plan.cum_t[int(np.flatnonzero(SPEED_FACTORS == 1.0)[0])]
+    edges_t = np.arange(n + 1) * RESIDUAL_WINDOW_S
+    d_at = np.interp(edges_t, t, d)
+    for i in range(n):
+        if sw[i] < 0.5 * RESIDUAL_WINDOW_S:
+            continue  # the last, short window waits for more samples
+        refiner.update_power(rs[i] / sw[i], ps[i] / sw[i])
+        if (i + 1) % per == 0:
+            a, b = d_at[i + 1 - per], d_at[i + 1]
+            planned = float(np.interp(b, plan.distance, t_plan_row) - np.interp(a, plan.distance, t_plan_row))
+            refiner.update_speed(planned / SPEED_WINDOW_S)
+    return float(t[-1]), float(d[-1]), ride.measured_energy_j
+
+
+def refine(predictor: Predictor, plan: Plan, ride: PreparedRide) -> Estimate:
+    """The prediction after the samples of `ride` (the ride so far), from a fresh filter."""
+    refiner = OnlineRefiner(predictor, plan)
+    t_now, d_now, used = feed_ride(refiner, ride)
+    return refiner.estimate(t_now, d_now, used)
+
+
+def checkpoints(predictor: Predictor, plan: Plan, tel: Telemetry,
+                fractions: tuple[float, ...] = CHECKPOINTS) -> tuple[list[Estimate], float]:
+    """Predictions at fractions of the route distance, each from only the samples up to that point
+    (the ride cut there and prepared again: no smoothing looks ahead), and the measured energy."""
+    from biro_core.numerics import cumulative_trapezoid
+
+    full = prepare_ride(tel, predictor.model.profile)
+    t = np.asarray(tel.column("t_s"), dtype=float)
+    dist = cumulative_trapezoid(np.nan_to_num(np.asarray(tel.column("speed_mps"), dtype=float)), t)
+    out = []
+    for f in fractions:
+        target = f * plan.route.length_m
+        k = int(np.searchsorted(dist, target))
+        if k >= t.size - 10 or k < 10:
+            continue
+        part = prepare_ride(tel.select(t <= t[k]), predictor.model.profile)
+        est = refine(predictor, plan, part)
+        est.fraction = f
+        out.append(est)
+    return out, full.measured_energy_j
+
+
+__all__ = ["OnlineRefiner", "refine", "checkpoints", "feed_ride", "range_km", "CHECKPOINTS"]

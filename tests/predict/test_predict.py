@@ -1,0 +1,152 @@
+"""The hybrid predictor on virtual rides whose energies are known exactly (tests/predict/virtual.py).
+
+The virtual driver is a different driver from the predictor's planned drive (trapezoids between stop
+lines with waits, random leg speeds), so the predictor has to learn its pace and loads from the history.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from virtual import measured_energy_j, model, route_of, virtual_ride
+
+from biro_core.cli import main
+from biro_core.predict import Predictor, checkpoints, history_ride, refine
+from biro_core.predict.hybrid import Z90
+from biro_core.ride import prepare_ride
+from biro_core.routefile import write_route
+from biro_core.telemetry import write_telemetry
+
+LENGTHS = [4500.0, 5000.0, 5500.0, 6000.0, 6500.0, 7000.0, 7500.0, 5200.0]
+
+
+@pytest.fixture(scope="module")
+def trained() -> Predictor:
+    m = model()
+    hist = [history_ride(virtual_ride(seed, length_m=length), m) for seed, length in enumerate(LENGTHS)]
+    return Predictor(m).fit(hist)
+
+
+def test_empty_history_is_physics_only_and_says_so() -> None:
+    p = Predictor(model()).fit([])
+    plan = p.plan(route_of(6000.0, limit_mps=13.9, stop_every_m=700.0))
+    assert any("physics-only" in n for n in plan.notes)
+    b = plan.before
+    # the stated interval: exp(±1.645 · 0.15)
+    assert b.p95_j / b.energy_j == pytest.approx(np.exp(Z90 * 0.15), rel=1e-6)
+    assert b.p05_j / b.energy_j == pytest.approx(np.exp(-Z90 * 0.15), rel=1e-6)
+    # physics at 0.75 × the limit with a stop at every stop line: the virtual ride (12 m/s legs, stops
+    # every 700 m, 300 W of aux the physics cannot know) lies inside the stated interval
+    truth = measured_energy_j(virtual_ride(20, length_m=6000.0))
+    assert b.p05_j < truth < b.p95_j
+
+
+def test_history_teaches_the_pace_and_the_energy(trained: Predictor) -> None:
+    tel = virtual_ride(30, length_m=6200.0)
+    plan = trained.plan(route_of(6200.0))
+    truth = measured_energy_j(tel)
+    # the learned pace: the planned drive takes the time the virtual driver takes, within 5 %
+    assert plan.drive.t_s[-1] == pytest.approx(tel.duration_s, rel=0.05)
+    assert plan.before.energy_j == pytest.approx(truth, rel=0.04)
+    assert plan.before.p05_j < truth < plan.before.p95_j
+    assert not any("physics-only" in n for n in plan.notes)
+    # the learned unseen load: the virtual 300 W plus what the model cannot see at standstill is learned
+    assert trained.loads.coef[0] == pytest.approx(300.0, abs=60.0)
+
+
+def test_checkpoints_use_only_the_ride_so_far_and_narrow(trained: Predictor) -> None:
+    tel = virtual_ride(31, length_m=6000.0)
+    plan = trained.plan(route_of(6000.0))
+    ests, measured = checkpoints(trained, plan, tel)
+    assert [e.fraction for e in ests] == [0.10, 0.25, 0.50, 0.75, 0.90]
+    assert measured == pytest.approx(measured_energy_j(tel), rel=1e-3)
+    widths = [(e.p95_j - e.p05_j) for e in ests]
+    assert widths[-1] < widths[0] < plan.before.p95_j - plan.before.p05_j + 1.0
+    t = tel.columns["t_s"]
+    for e in ests:
+        # the time of each checkpoint is where the ride reached that share of the route
+        assert 0.0 < e.t_s < t[-1]
+        assert e.p05_j <= measured <= e.p95_j
+    # the energy so far is a floor: the estimate at 90 % cannot be below what was used by then
+    cut = prepare_ride(tel.select(t <= ests[-1].t_s), model().profile)
+    assert ests[-1].p05_j >= cut.measured_energy_j - 1.0
+
+
+def test_a_heater_switched_on_halfway_is_caught_within_two_minutes(trained: Predictor) -> None:
+    """3 kW from t = 300 s, unknown to the route and the history: before it the interval is the heater-less
+    ride's; within 2 minutes of it the interval covers the true total, which includes the heater."""
+    on = 300.0
+    tel = virtual_ride(40, length_m=6000.0, heater_w=3000.0, heater_from_s=on)
+    truth = measured_energy_j(tel)
+    plan = trained.plan(route_of(6000.0))
+    t = tel.columns["t_s"]
+    m = model()
+    before_on = refine(trained, plan, prepare_ride(tel.select(t <= on), m.profile))
+    assert before_on.p95_j < truth  # not yet: nothing could tell
+    caught = []
+    for after in (30.0, 60.0, 90.0, 120.0):
+        est = refine(trained, plan, prepare_ride(tel.select(t <= on + after), m.profile))
+        caught.append(est.p05_j <= truth <= est.p95_j)
+    assert caught[-1] and sum(caught) >= 3, caught
+
+
+def test_the_filter_finds_the_extra_power(trained: Predictor) -> None:
+    from biro_core.predict.online import OnlineRefiner, feed_ride
+
+    tel = virtual_ride(41, length_m=6000.0, heater_w=1500.0, heater_from_s=0.0)
+    plan = trained.plan(route_of(6000.0))
+    r = OnlineRefiner(trained, plan)
+    part = prepare_ride(tel.select(tel.columns["t_s"] <= 240.0), model().profile)
+    feed_ride(r, part)
+    assert r.kf.x[0, 0] == pytest.approx(1500.0, abs=250.0)
+    assert np.sqrt(r.kf.P[0, 0]) < trained.sigma_aux_w + 1e-9 or np.sqrt(r.kf.P[0, 0]) < 200.0
+
+
+def test_cli_json_has_the_contract_fields(tmp_path, trained: Predictor, capsys) -> None:
+    hist = []
+    for seed, length in enumerate(LENGTHS[:4]):
+        path = tmp_path / f"h{seed}.csv"
+        write_telemetry(path, virtual_ride(seed, length_m=length))
+        hist.append(str(path))
+    ride = tmp_path / "ride.csv"
+    write_telemetry(ride, virtual_ride(50, length_m=5000.0))
+    route = tmp_path / "route.csv"
+    write_route(route, route_of(5000.0))
+    out = tmp_path / "p.json"
+    rc = main(["predict", "--route", str(route), "--history", *hist, "--ride", str(ride), "--json", str(out)])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert {"route_distance_m", "before", "online", "measured_energy_wh"} <= set(data)
+    assert data["route_distance_m"] == pytest.approx(5000.0)
+    assert set(data["before"]) == {"energy_wh", "p05_wh", "p95_wh", "range_km"}
+    assert [o["fraction"] for o in data["online"]] == [0.10, 0.25, 0.50, 0.75, 0.90]
+    for o in data["online"]:
+        assert set(o) == {"fraction", "t_s", "energy_wh", "p05_wh", "p95_wh", "range_km"}
+        assert o["p05_wh"] <= o["energy_wh"] <= o["p95_wh"]
+    assert data["measured_energy_wh"] == pytest.approx(measured_energy_j(virtual_ride(50, length_m=5000.0)) / 3600,
+                                                       rel=2e-3)
+    # range: the usable energy (80 % of the i3's pack) over the predicted consumption
+    b = data["before"]
+    usable_wh = model().profile.energy_j * 0.8 / 3600
+    assert b["range_km"] == pytest.approx(usable_wh / (b["energy_wh"] / 5.0), rel=2e-3)
+
+
+def test_cli_without_history_and_with_a_bad_route(tmp_path, capsys) -> None:
+    route = tmp_path / "route.csv"
+    route.write_text("# vehicle: bmw_i3\ndistance_m,elevation_m,speed_limit_mps\n0,500,13.9\n500,x,13.9\n"
+                     "1000,505,13.9\n900,505,13.9\n2000,510,13.9\n", encoding="utf-8")
+    out = tmp_path / "p.json"
+    assert main(["predict", "--route", str(route), "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "line 4" in err and "line 6" in err  # the bad cell and the backwards distance, by line
+    data = json.loads(out.read_text())
+    assert data["online"] == [] and "measured_energy_wh" not in data
+    assert data["route_distance_m"] == 2000.0
+    assert any("physics-only" in n for n in data["notes"])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("elevation_m\n1\n2\n", encoding="utf-8")
+    assert main(["predict", "--route", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "distance_m" in err and "\n" not in err
