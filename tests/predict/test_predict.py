@@ -114,9 +114,11 @@ def test_cli_json_has_the_contract_fields(tmp_path, trained: Predictor, capsys) 
     write_telemetry(ride, virtual_ride(50, length_m=5000.0))
     route = tmp_path / "route.csv"
     write_route(route, route_of(5000.0))
-    out = tmp_path / "p.json"
-    rc = main(["predict", "--route", str(route), "--history", *hist, "--ride", str(ride), "--json", str(out)])
+    out, png = tmp_path / "p.json", tmp_path / "p.png"
+    rc = main(["predict", "--route", str(route), "--history", *hist, "--ride", str(ride), "--json", str(out),
+               "--plot", str(png)])
     assert rc == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads(out.read_text())
     assert {"route_distance_m", "before", "online", "measured_energy_wh"} <= set(data)
     assert data["route_distance_m"] == pytest.approx(5000.0)

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from biro_core.errors import BiroInputError, printable
 from biro_core.model import Model
 from biro_core.profile import load_profile
@@ -65,7 +67,13 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from biro_core.predict.plots import plot_prediction
 
-        plot_prediction(args.plot, plan, online, out.get("measured_energy_wh"))
+        driven = None
+        if ride_tel is not None:
+            from biro_core.numerics import cumulative_trapezoid
+
+            t, v = ride_tel.column("t_s"), ride_tel.column("speed_mps")
+            driven = (cumulative_trapezoid(np.nan_to_num(v), t), v)
+        plot_prediction(args.plot, plan, online, out.get("measured_energy_wh"), driven)
     return 0
 
 
