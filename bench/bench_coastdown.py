@@ -114,7 +114,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=200)
     ap.add_argument("--gekko", default="/tmp/gekko-venv/bin/python", help="an interpreter with gekko installed")
+    ap.add_argument("--i3", metavar="DIR", help="the TUM BMW i3 trips (../shared/data/bmw_i3_tum): road load only")
     args = ap.parse_args()
+    if args.i3:
+        i3_road_load(Path(args.i3))
+        return
     rng = np.random.default_rng(12)
 
     print(f"# noise: white, σ_v = {NOISE} m/s; truth C_a {C_A}, C_r {C_R}; Biro 449 kg, J 1.07, A 1.3 m², ρ 1.2")
@@ -201,6 +205,87 @@ def main() -> None:
     print("the paper's C_a over the three pressures: sd " + ", ".join(
         f"{spread[dt]:.3f} at {1000 * dt:.0f} ms (one run's σ(C_a) here {sig_ca[dt]:.3f}, σ_v {NOISE} m/s)"
         for dt in (0.02, 0.2)) + "; σ scales with σ_v")
+
+
+I3_AREA_M2 = 2.38  # BMW i3 frontal area (assumption: published 2.38 m²; the bmw_i3 profile has no aero effect)
+I3_TORQUE_NM = 1.5  # |motor torque| below this counts as no traction (the i3 recuperates on lift-off otherwise)
+ARGONNE = (105.0, 6.600, 0.2604, 1443.0)  # A N, B N/(m/s), C N/(m/s)², test weight kg (../shared/data/README.md)
+
+
+def i3_road_load(data: Path) -> None:
+    """Zero-torque stretches of the 27 shared TUM i3 trips, fitted jointly; road load against Argonne's targets."""
+    import dataclasses
+
+    from biro_core.importers import import_tum, read_table
+    from biro_core.ride import prepare_ride
+
+    prof = load_profile("bmw_i3")
+    model_j = prof.effect_values("inertia")["rotating_mass_factor"]
+    veh = dataclasses.replace(VEH, rotating_mass_factor=model_j, frontal_area_m2=I3_AREA_M2, c_a0=0.3, c_r0=0.008,
+                              vehicle_mass_kg=prof.vehicle["mass_kg"], top_speed_mps=prof.vehicle["top_speed_mps"])
+    runs = []
+    per_sample: list[np.ndarray] = []  # (v, F from the accelerometer, F from dv/dt + g·slope) at zero torque
+    for path in sorted(data.glob("Trip*.csv.gz")):
+        tel = import_tum(path).telemetry
+        raw = read_table(path, delimiter=";", encoding="latin-1")
+        it, iq = raw.index("Time [s]"), raw.index("Motor Torque [Nm]")
+        t_raw = np.array([float(r[it]) for r in raw.rows])
+        tq_raw = np.array([float(r[iq]) if r[iq] else np.nan for r in raw.rows])
+        prep = prepare_ride(tel, prof)
+        t = np.asarray(prep.telemetry.columns["t_s"])
+        v = np.asarray(prep.telemetry.columns["speed_mps"])
+        tq = np.interp(t, t_raw, tq_raw)
+        ok = (np.abs(tq) < I3_TORQUE_NM) & (v > 5.0)
+        m_eff = model_j * (veh.vehicle_mass_kg + tel.crew_mass_kg)
+        if tel.has("accel_long_mps2"):
+            acc = np.asarray(prep.telemetry.columns["accel_long_mps2"])
+            good = ok & np.isfinite(acc)
+            per_sample.append(np.stack([prep.inputs.speed[good], -m_eff * acc[good],
+                                        -m_eff * (prep.inputs.accel[good] + veh.g * prep.inputs.slope[good])]))
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+        rho = prep.inputs.air_density
+        for i0, i1 in zip(edges[::2], edges[1::2]):
+            idx = np.arange(i0 + 3, i1 - 3)
+            if idx.size < 10 or t[idx[-1]] - t[idx[0]] < 5.0:
+                continue
+            runs.append(cd.CoastRun(
+                name=f"{path.name[:7]}@{t[idx[0]]:.0f}s", t_s=t[idx], speed_mps=v[idx],
+                mass_kg=veh.vehicle_mass_kg + tel.crew_mass_kg,
+                air_density=veh.default_air_density if rho is None else float(np.mean(np.asarray(rho)[idx])),
+                slope=prep.inputs.slope[idx] if prep.slope_source != "none" else None))
+    if not runs:
+        print("no zero-torque stretches found")
+        return
+    fit = cd.fit_runs(veh, runs)
+    print(f"{len(runs)} stretches of |motor torque| < {I3_TORQUE_NM} Nm, ≥ 5 s, above 18 km/h "
+          f"({sum(r.t_s[-1] for r in runs):.0f} s); slope from the rides' fusion (accelerometer + elevation)")
+    print(f"C_a {fit.c_a:.3f} ± {fit.sigma_c_a:.3f} (A = {I3_AREA_M2} m² assumed), C_r {fit.c_r:.4f} ± "
+          f"{fit.sigma_c_r:.4f}, corr {fit.corr:+.2f}; speed RMSE {fit.rmse_speed_mps:.3f} m/s, "
+          f"fit {fit.fit_ms:.0f} ms")
+    for note in fit.notes:
+        print(f"  note: {note}")
+    a_n, b_n, c_n, m_test = ARGONNE
+    m_ours = veh.vehicle_mass_kg + 80.0
+    print(f"road load at 1.2 kg/m³ (ours at {m_ours:.0f} kg, Argonne at its {m_test:.0f} kg test weight):")
+    cov = fit.cov[:2, :2]
+    for kmh in (30, 60, 90, 120):
+        vv = kmh / 3.6
+        grad = np.array([0.5 * 1.2 * I3_AREA_M2 * vv * vv, m_ours * veh.g])
+        ours = grad @ [fit.c_a, fit.c_r]
+        sig = math.sqrt(grad @ cov @ grad)
+        arg = a_n + b_n * vv + c_n * vv * vv
+        print(f"  {kmh:>3} km/h: ours {ours:6.0f} ± {sig:3.0f} N, Argonne {arg:6.0f} N "
+              f"({100 * (ours / arg - 1):+.0f} %)")
+    if per_sample:
+        vs, f_acc, f_kin = np.concatenate(per_sample, axis=1)
+        print("every zero-torque sample, medians by speed (J·m times the deceleration; no fit):")
+        for lo, hi in ((5, 10), (10, 15), (15, 20), (20, 30), (30, 40)):
+            sel = (vs >= lo) & (vs < hi)
+            if sel.sum() >= 50:
+                vm = float(np.median(vs[sel]))
+                print(f"  {3.6 * lo:.0f}–{3.6 * hi:.0f} km/h ({sel.sum()} samples): accelerometer "
+                      f"{np.median(f_acc[sel]):.0f} N, dv/dt + g·slope {np.median(f_kin[sel]):.0f} N, "
+                      f"Argonne {a_n + b_n * vm + c_n * vm * vm:.0f} N")
 
 
 def _z(fit: cd.CoastFit) -> np.ndarray:
