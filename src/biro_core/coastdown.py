@@ -520,16 +520,17 @@ def flat_run(veh: Vehicle, c_a: float, c_r: float, mass_kg: float, rho: float, v
     return CoastRun(name=name, t_s=t, speed_mps=v, mass_kg=mass_kg, air_density=rho, heading_rad=heading)
 
 
-def _pair_info(veh, fit: CoastFit, v_hi, v_lo, dt, noise) -> tuple[np.ndarray, float]:
-    """Information on (C_a, C_r, w) of one pair of runs (each way), start speeds eliminated."""
+def _pair_info(veh, fit: CoastFit, c_a, c_r, v_hi, v_lo, dt, noise) -> tuple[np.ndarray, float]:
+    """Information on (C_a, C_r, w) of one pair of flat runs (each way) if the car had c_a, c_r; start speeds
+    eliminated (Schur complement). Also the distance one such run needs."""
     mass = float(np.mean([r.mass_kg for r in fit.runs]))
     rho = float(np.mean([r.air_density for r in fit.runs]))
     info = np.zeros((3, 3))
     dist = 0.0
     for heading in (0.0, math.pi):
-        run = flat_run(veh, fit.c_a, fit.c_r, mass, rho, v_hi, v_lo, dt, heading_rad=heading)
+        run = flat_run(veh, c_a, c_r, mass, rho, v_hi, v_lo, dt, heading_rad=heading)
         run.wind_cos = np.cos(run.heading_rad)
-        _res, jac, _ = _residuals_and_jacobian(veh, [run], np.array([fit.c_a, fit.c_r, v_hi, 0.0]), True)
+        _res, jac, _ = _residuals_and_jacobian(veh, [run], np.array([c_a, c_r, v_hi, 0.0]), True)
         jc = jac[:, [0, 1, 3]]
         jv = jac[:, 2]
         info += (jc.T @ jc - np.outer(jc.T @ jv, jv @ jc) / (jv @ jv)) / noise**2
@@ -537,8 +538,29 @@ def _pair_info(veh, fit: CoastFit, v_hi, v_lo, dt, noise) -> tuple[np.ndarray, f
     return info, dist
 
 
+def _plausible_cars(fit: CoastFit) -> list[tuple[float, float]]:
+    """The estimate and the two ends of its 95 % interval along C_a (C_r following the correlation), inside
+    the catalog's bounds: the planned runs must do for any car the data still allow."""
+    from biro_core.effects import Aero, Rolling
+
+    a_lo, a_hi = Aero.param("c_a").lower, Aero.param("c_a").upper
+    r_lo, r_hi = Rolling.param("c_r").lower, Rolling.param("c_r").upper
+    out = [(fit.c_a, fit.c_r)]
+    if np.all(np.isfinite(fit.cov[:2, :2])) and fit.sigma_c_a > 0:
+        shift = Z95_1D * fit.cov[:2, 0] / fit.sigma_c_a  # C_a moves 1.96σ, C_r its regression on C_a
+        for sign in (-1.0, 1.0):
+            c_a = float(np.clip(fit.c_a + sign * shift[0], a_lo, a_hi))
+            c_r = float(np.clip(fit.c_r + sign * shift[1], r_lo, r_hi))
+            out.append((c_a, c_r))
+    return out
+
+
 def advise(veh: Vehicle, fit: CoastFit, target: float = TARGET_CA_95) -> Plan:
-    """The runs that pin C_a to ±target at 95 %: pairs of flat runs added to the fit's own information."""
+    """The runs that pin C_a to ±target at 95 %: pairs of flat runs added to the fit's own information.
+
+    The runs' information is computed for the estimate and for the ends of its 95 % interval; the plan
+    must reach the target for the worst of them (a first run that overestimates C_a would else plan
+    too few runs)."""
     dt = float(np.median(np.concatenate([np.diff(r.t_s) for r in fit.runs])))
     noise = fit.noise_mps
     cov_cc = fit.cov[:2, :2]
@@ -550,19 +572,19 @@ def advise(veh: Vehicle, fit: CoastFit, target: float = TARGET_CA_95) -> Plan:
     if now <= target:
         return Plan(0, v_hi, 0.0, 0.0, dt, noise, now, now,
                     f"C_a is known to ±{now:.3f} (95 %): the ±{target:.2f} target is reached, no more runs needed")
+    cars = _plausible_cars(fit)
     best = None
     for v_lo_kmh in (15.0, 10.0, 5.0):
         v_lo = v_lo_kmh / 3.6
-        info_pair, dist = _pair_info(veh, fit, v_hi, v_lo, dt, noise)
+        infos = [_pair_info(veh, fit, c_a, c_r, v_hi, v_lo, dt, noise) for c_a, c_r in cars]
         for pairs in range(1, MAX_PLAN_PAIRS + 1):
-            total = prior + pairs * info_pair
             try:
-                after = Z95_1D * math.sqrt(np.linalg.inv(total)[0, 0])
+                after = max(Z95_1D * math.sqrt(np.linalg.inv(prior + pairs * info)[0, 0]) for info, _d in infos)
             except np.linalg.LinAlgError:
                 continue
             if after <= PLAN_MARGIN * target:
                 if best is None or pairs < best.pairs:
-                    best = Plan(pairs, v_hi, v_lo, dist, dt, noise, now, after, "")
+                    best = Plan(pairs, v_hi, v_lo, infos[0][1], dt, noise, now, after, "")
                 break
     if best is None:
         return Plan(0, v_hi, 5 / 3.6, 0.0, dt, noise, now, now,
@@ -570,7 +592,7 @@ def advise(veh: Vehicle, fit: CoastFit, target: float = TARGET_CA_95) -> Plan:
                     f"({noise:.3f} m/s) would not bring it to ±{target:.2f}: measure the speed more precisely")
     best.text = (f"C_a is known to ±{now:.2f} (95 %); {2 * best.pairs} more runs {3.6 * best.v_hi_mps:.0f} → "
                  f"{3.6 * best.v_lo_mps:.0f} km/h on flat road (about {best.distance_m:.0f} m each), one each way, "
-                 f"bring it to ±{target:.2f} (±{best.half_width_after:.3f} expected)")
+                 f"bring it to ±{target:.2f} (±{best.half_width_after:.3f} expected at worst)")
     return best
 
 

@@ -126,13 +126,15 @@ def test_varying_grade_goes_through_the_integrator(tmp_path):
     assert any("correlated" in n for n in flat.notes)
 
 
-def test_traction_at_the_start_is_trimmed(tmp_path):
+def test_traction_at_the_start_is_trimmed(tmp_path, capsys):
     t, v, _x = synth.truth_run(12.5, 5 / 3.6, 0.05)
     current = np.where(t < 1.0, 40.0, 1.5)
     tel = synth.telemetry(t, v, current=current, source="pedal.csv")
     run = cd.run_from_ride(tel, PROFILE, "pedal.csv", VEH)
     assert "traction" in run.note and "trimmed" in run.note
     assert run.t_s[-1] == pytest.approx(t[-1] - 1.0, abs=0.2)
+    assert main(["coastdown", _write(tmp_path, "pedal.csv", tel)]) == 0
+    assert "trimmed to 1.0" in capsys.readouterr().err
 
 
 def test_traction_in_the_middle_is_refused(tmp_path, capsys):
@@ -147,9 +149,10 @@ def test_traction_in_the_middle_is_refused(tmp_path, capsys):
     assert err.count("\n") == 1 and "above its standstill draw" in err
 
 
-def test_the_advice_when_driven_reaches_the_target():
+@pytest.mark.parametrize("seed", range(5))
+def test_the_advice_when_driven_reaches_the_target(seed):
     """Drive the advised runs in simulation (the test's own physics, a steady wind), fit: ±0.02 reached."""
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     t, v, _x = synth.truth_run(28 / 3.6, 14 / 3.6, 0.2)
     first = _run(t, v + rng.normal(0, NOISE, t.size), name="first", heading=0.0)
     fit = cd.fit_runs(VEH, [first])
