@@ -374,26 +374,45 @@ def _wind_axis(runs: list[CoastRun]) -> bool:
     return bool(means) and max(means) > -OPPOSITE_COS and min(means) < OPPOSITE_COS
 
 
-def _residuals_and_jacobian(veh, runs, theta, fit_wind):
-    """Residuals (measured − modelled) of every run and the Jacobian of the model by θ, stacked."""
+@dataclass
+class _Eval:
+    """The runs evaluated at one θ: residuals, the normal equations JᵀJ and Jᵀr, per-run Jacobian blocks
+    (columns C_a, C_r, own v0, (w)): the full Jacobian is mostly zeros, so it is never built."""
+
+    res: np.ndarray
+    jtj: np.ndarray
+    jtr: np.ndarray
+    fitted: list[np.ndarray]
+    blocks: list[np.ndarray]
+
+    @property
+    def ssr(self) -> float:
+        return float(self.res @ self.res)
+
+
+def _evaluate(veh, runs, theta, fit_wind) -> _Eval:
+    """Residuals (measured − modelled) of every run and the normal equations of the model by θ."""
     p = theta.size
-    total = sum(r.t_s.size for r in runs)
-    res = np.empty(total)
-    jac = np.zeros((total, p))
-    fitted = []
+    res = np.empty(sum(r.t_s.size for r in runs))
+    jtj = np.zeros((p, p))
+    jtr = np.zeros(p)
+    fitted, blocks = [], []
     row = 0
     w = float(theta[-1]) if fit_wind else 0.0
+    ncol = 4 if fit_wind else 3
     for k, run in enumerate(runs):
         v, dv = _run_model(veh, run, float(theta[0]), float(theta[1]), float(theta[2 + k]), w)
         n = run.t_s.size
-        res[row:row + n] = run.speed_mps - v
-        jac[row:row + n, 0:2] = dv[:, 0:2]
-        jac[row:row + n, 2 + k] = dv[:, 2]
-        if fit_wind:
-            jac[row:row + n, p - 1] = dv[:, 3]
+        r = run.speed_mps - v
+        res[row:row + n] = r
+        idx = [0, 1, 2 + k] + ([p - 1] if fit_wind else [])
+        blk = dv[:, :ncol]
+        jtj[np.ix_(idx, idx)] += blk.T @ blk
+        jtr[idx] += blk.T @ r
         fitted.append(v)
+        blocks.append(blk)
         row += n
-    return res, jac, fitted
+    return _Eval(res, jtj, jtr, fitted, blocks)
 
 
 def _lag1(res_by_run: list[np.ndarray]) -> float:
@@ -411,26 +430,26 @@ def fit_runs(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None = None, m
     fit_wind = opposite if fit_wind is None else fit_wind
     theta = np.concatenate([[veh.c_a0, veh.c_r0], [float(r.speed_mps[0]) for r in runs], [0.0] if fit_wind else []])
     lam = 1e-3
-    res, jac, fitted = _residuals_and_jacobian(veh, runs, theta, fit_wind)
-    ssr = float(res @ res)
+    ev = _evaluate(veh, runs, theta, fit_wind)
+    ssr = ev.ssr
     it = 0
     while it < max_iter:
         it += 1
-        jtj = jac.T @ jac
-        g = jac.T @ res
-        scale = np.sqrt(np.diag(jtj)) + 1e-30
-        a = jtj / np.outer(scale, scale)
+        scale = np.sqrt(np.diag(ev.jtj)) + 1e-30
+        a = ev.jtj / np.outer(scale, scale)
         try:
-            step = np.linalg.solve(a + lam * np.eye(a.shape[0]), g / scale) / scale
+            step = np.linalg.solve(a + lam * np.eye(a.shape[0]), ev.jtr / scale) / scale
         except np.linalg.LinAlgError:
             break
         trial = theta + step
         trial[:2] = np.maximum(trial[:2], 1e-6)  # drag and rolling resistance stay positive (eq. 11)
-        r2, j2, f2 = _residuals_and_jacobian(veh, runs, trial, fit_wind)
-        s2 = float(r2 @ r2)
+        ev2 = _evaluate(veh, runs, trial, fit_wind)
+        s2 = ev2.ssr
         if s2 <= ssr:
-            converged = ssr - s2 <= 1e-12 * max(ssr, 1e-30) or np.all(np.abs(step) <= 1e-9 * (np.abs(theta) + 1e-3))
-            theta, res, jac, fitted, ssr = trial, r2, j2, f2, s2
+            # converged when the step is below 1e-3 of each parameter's own σ: further digits are noise
+            sd = np.sqrt(np.abs(np.diag(np.linalg.pinv(ev.jtj))) * s2 / max(ev.res.size - theta.size, 1))
+            converged = ssr - s2 <= 1e-12 * max(ssr, 1e-30) or np.all(np.abs(step) <= 1e-3 * sd + 1e-12)
+            theta, ev, ssr = trial, ev2, s2
             lam = max(lam / 10, 1e-9)
             if converged:
                 break
@@ -438,6 +457,7 @@ def fit_runs(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None = None, m
             lam *= 10
             if lam > 1e8:
                 break
+    res, fitted = ev.res, ev.fitted
     n, p = res.size, theta.size
     if n <= p + 2:
         raise BiroInputError(f"{n} samples for {p} parameters: the runs are too short to fit")
@@ -449,7 +469,7 @@ def fit_runs(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None = None, m
     r1 = _lag1(by_run)
     inflate = (1 + r1) / (1 - r1) if 0 < r1 < 0.999 else (1.0 if r1 <= 0 else 1e3)
     s2 *= inflate
-    jtj = jac.T @ jac
+    jtj = ev.jtj
     try:
         cov = s2 * np.linalg.inv(jtj)
     except np.linalg.LinAlgError:
@@ -465,7 +485,7 @@ def fit_runs(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None = None, m
     if not fit_wind:
         notes.append("no runs in opposite directions (with a heading): a steady wind is not separated from C_a")
     elapsed = 1000.0 * (time.perf_counter() - started)
-    weights = _weights(jac, runs, fit_wind)
+    weights = _weights(ev.blocks)
     return CoastFit(
         c_a=float(theta[0]), c_r=float(theta[1]), sigma_c_a=float(sig[0]), sigma_c_r=float(sig[1]), corr=corr,
         wind_mps=float(theta[-1]) if fit_wind else None, sigma_wind_mps=float(sig[-1]) if fit_wind else None,
@@ -475,18 +495,19 @@ def fit_runs(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None = None, m
     )
 
 
-def _weights(jac: np.ndarray, runs: list[CoastRun], fit_wind: bool) -> list[float]:
-    """Each run's share of the information on C_a, its own start speed eliminated (Schur complement)."""
-    shared = [0, 1] + ([jac.shape[1] - 1] if fit_wind else [])
-    info, row = [], 0
-    for k, r in enumerate(runs):
-        block = jac[row:row + r.t_s.size]
-        row += r.t_s.size
-        jc, jv = block[:, shared], block[:, 2 + k]
-        reduced = jc.T @ jc - np.outer(jc.T @ jv, jv @ jc) / max(float(jv @ jv), 1e-300)
-        info.append(max(float(reduced[0, 0]), 0.0))
+def _reduced(blk: np.ndarray) -> np.ndarray:
+    """Information of one run on the shared parameters (C_a, C_r, (w)), its own start speed (column 2)
+    eliminated: the Schur complement of JᵀJ."""
+    shared = [c for c in range(blk.shape[1]) if c != 2]
+    jc, jv = blk[:, shared], blk[:, 2]
+    return jc.T @ jc - np.outer(jc.T @ jv, jv @ jc) / max(float(jv @ jv), 1e-300)
+
+
+def _weights(blocks: list[np.ndarray]) -> list[float]:
+    """Each run's share of the information on C_a, its own start speed eliminated."""
+    info = [max(float(_reduced(b)[0, 0]), 0.0) for b in blocks]
     total = sum(info)
-    return [i / total if total > 0 else 1.0 / len(runs) for i in info]
+    return [i / total if total > 0 else 1.0 / len(blocks) for i in info]
 
 
 # --- advice: which runs to drive -----------------------------------------------------------------
@@ -530,10 +551,8 @@ def _pair_info(veh, fit: CoastFit, c_a, c_r, v_hi, v_lo, dt, noise) -> tuple[np.
     for heading in (0.0, math.pi):
         run = flat_run(veh, c_a, c_r, mass, rho, v_hi, v_lo, dt, heading_rad=heading)
         run.wind_cos = np.cos(run.heading_rad)
-        _res, jac, _ = _residuals_and_jacobian(veh, [run], np.array([c_a, c_r, v_hi, 0.0]), True)
-        jc = jac[:, [0, 1, 3]]
-        jv = jac[:, 2]
-        info += (jc.T @ jc - np.outer(jc.T @ jv, jv @ jc) / (jv @ jv)) / noise**2
+        blk = _evaluate(veh, [run], np.array([c_a, c_r, v_hi, 0.0]), True).blocks[0]
+        info += _reduced(blk) / noise**2
         dist = float(np.sum(0.5 * (run.speed_mps[1:] + run.speed_mps[:-1]) * np.diff(run.t_s)))
     return info, dist
 
