@@ -159,6 +159,16 @@ def traction_mask(tel: Telemetry, current_a: np.ndarray, max_current_a: float) -
     return bad, "; ".join(what)
 
 
+def drive_current(tel: Telemetry) -> np.ndarray:
+    """Battery current (A, positive discharging) less the logged auxiliary power's share (aux_power_w / V):
+    a heater or compressor cycling during a coast-down is no traction."""
+    amp = np.asarray(tel.columns["battery_current_a"], dtype=float)
+    if tel.has("aux_power_w"):
+        aux = np.nan_to_num(np.asarray(tel.columns["aux_power_w"], dtype=float))
+        amp = amp - aux / np.maximum(np.asarray(tel.columns["battery_voltage_v"], dtype=float), 1.0)
+    return amp
+
+
 def run_from_ride(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | None = None) -> CoastRun:
     """A coast-down run from any RIDE: slope, heading and ρ by `prepare_ride`; traction trimmed or refused."""
     veh = veh or vehicle_of(profile)
@@ -166,8 +176,7 @@ def run_from_ride(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | No
     tel = prep.telemetry
     t = np.asarray(tel.columns["t_s"], dtype=float)
     v = np.asarray(tel.columns["speed_mps"], dtype=float)
-    bad, what = traction_mask(tel, np.asarray(tel.columns["battery_current_a"], dtype=float),
-                              profile.battery["max_discharge_current_a"])
+    bad, what = traction_mask(tel, drive_current(tel), profile.battery["max_discharge_current_a"])
     i0, i1 = _longest_true(~bad & (v > MIN_SPEED_MPS))
     note = ""
     if bad.any():
@@ -204,7 +213,7 @@ def detect_segments(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | 
     tel = prep.telemetry
     t = np.asarray(tel.columns["t_s"], dtype=float)
     v = np.asarray(tel.columns["speed_mps"], dtype=float)
-    amp = np.asarray(tel.columns["battery_current_a"], dtype=float)
+    amp = drive_current(tel)
     standing = v <= profile.vehicle["standstill_speed_mps"]
     if standing.sum() < 5:
         raise BiroInputError(f"{name}: the car never stands in the ride, so its standstill draw is unknown; "

@@ -54,7 +54,7 @@ def truth_run(v0: float, v_end: float, dt: float, c_a: float = 0.46, c_r: float 
 
 
 def telemetry(t, v, *, heading_deg: float | None = None, elevation=None, current=None, accel_pedal=None,
-              source: str = "run.csv"):
+              aux_power_w=None, source: str = "run.csv"):
     """A telemetry ride of a coast-down: 48 V, the standstill draw of 1.5 A (plus what `current` adds)."""
     n = t.size
     cols = {"t_s": t, "speed_mps": np.maximum(v, 0.0), "battery_voltage_v": np.full(n, 48.0),
@@ -65,4 +65,6 @@ def telemetry(t, v, *, heading_deg: float | None = None, elevation=None, current
         cols["elevation_m"] = elevation
     if accel_pedal is not None:
         cols["accel_pedal"] = accel_pedal
+    if aux_power_w is not None:
+        cols["aux_power_w"] = aux_power_w
     return telemetry_from_columns(cols, {"vehicle": "biro", "crew_mass_kg": "80"}, source=source)

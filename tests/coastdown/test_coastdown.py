@@ -239,3 +239,34 @@ def test_detect_finds_the_coasting_stretches_of_an_ordinary_ride(tmp_path, capsy
     assert capsys.readouterr().out.count("weight in the fit") == 2
     # the same ride as a coast-down run is refused: it has traction in it
     assert main(["coastdown", path]) == 2
+
+
+def test_a_logged_heater_cycling_is_no_traction():
+    """A 1.5 kW heater switching on for 10 s mid-run raises the current by 31 A: with aux_power_w logged
+    that is the heater's, not traction, and the run is kept whole; without the log it is refused."""
+    t, v, _x = synth.truth_run(12.5, 5 / 3.6, 0.05)
+    heater = np.where((t > 10.0) & (t < 20.0), 1500.0, 0.0)
+    current = 1.5 + heater / 48.0
+    run = cd.run_from_ride(synth.telemetry(t, v, current=current, aux_power_w=heater), PROFILE, "heat.csv", VEH)
+    assert run.note == "" and run.t_s[-1] == pytest.approx(t[-1], abs=0.1)
+    with pytest.raises(BiroInputError, match="traction"):
+        cd.run_from_ride(synth.telemetry(t, v, current=current), PROFILE, "heat.csv", VEH)
+
+
+@pytest.mark.parametrize("wind", [0.0, 1.2, -0.8])
+def test_closed_form_and_integrator_agree(wind):
+    """The two paths of the model (eq. 10 solved, RK4 on the same force) and the written-out Jacobian
+    against finite differences: a slip in either derivation shows here."""
+    t, v, _x = synth.truth_run(12.5, 15 / 3.6, 0.1)
+    run = _run(t, v, heading=0.0)
+    run.wind_cos = np.ones(t.size)
+    v_cf, jac = cd._closed_form(VEH, run, 0.46, 0.032, 12.5, wind)
+    v_rk = cd._rk4(VEH, run, np.array([0.46]), np.array([0.032]), np.array([12.5]), np.array([wind]))[0]
+    np.testing.assert_allclose(v_cf, v_rk, atol=1e-9)
+    base = np.array([0.46, 0.032, 12.5, wind])
+    for c in range(4):
+        h = 1e-6 * max(abs(base[c]), 1e-2)
+        bumped = base.copy()
+        bumped[c] += h
+        fd = (cd._closed_form(VEH, run, *bumped)[0] - v_cf) / h
+        np.testing.assert_allclose(jac[:, c], fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
