@@ -1,16 +1,15 @@
 """A dense convex QP with box constraints, min ½xᵀHx + gᵀx, lb ≤ x ≤ ub, by a primal active set.
 
-The condensed tracking problem has only bounds on the forces, and N ≤ ~100 unknowns: one Cholesky
+The condensed tracking problem has only bounds on the forces, and N ≤ ~100 unknowns: one solve
 of the free block per iteration is a few tens of µs. Each iteration adds the bound that blocks the
 Newton step or releases the bound with the most wrong-signed multiplier (the textbook primal method,
 finite and monotone). Before it, a few rounds guess the whole active set at once, and the last
-step's active set warm-starts both, so most steps need one or two Cholesky factorisations.
+step's active set warm-starts both, so most steps need one or two solves.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 
 FAST_ROUNDS = 6
 
@@ -72,5 +71,5 @@ def _free_solution(h: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         rhs = -g[free]
         if fixed.any():
             rhs = rhs - h[np.ix_(free, fixed)] @ x[fixed]
-        x[free] = sla.cho_solve(sla.cho_factor(h[np.ix_(free, free)], check_finite=False), rhs, check_finite=False)
+        x[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)  # SPD; LAPACK without scipy's per-call checks
     return x

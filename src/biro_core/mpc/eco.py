@@ -27,7 +27,7 @@ from biro_core.mpc.physics import MpcPhysics
 from biro_core.mpc.plan import Plan, SolveFailure
 from biro_core.mpc.reference import Reference
 
-ACCEL_REACH = 1.0  # m/s², how fast the car is assumed to regain a band it is below
+ACCEL_MARGIN = 0.98  # of the model's full-drive acceleration, for the reach of the plan
 DECEL_REACH = 5.0  # m/s², how fast it can come down to a band it is above
 
 
@@ -38,12 +38,18 @@ class EcoSettings:
     grid: int = 31
     accel_weight: float = 100.0
     bisections: int = 16
+    margin_mps: float = 0.15  # the planner keeps this far inside the band: the car is not the model
     lam_range: tuple[float, float] = (-1500.0, 3000.0)  # J/m
 
 
-def reachable_band(lo: np.ndarray, hi: np.ndarray, v0: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The band widened where the car cannot be inside it yet (it is below or above it now)."""
-    return np.minimum(lo, v0 + ACCEL_REACH * t), np.maximum(hi, np.maximum(0.0, v0 - DECEL_REACH * t))
+def reachable_band(lo: np.ndarray, hi: np.ndarray, v0: float, t: np.ndarray, accel_max: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The band cut to the speeds the car can reach from v0 in time t (full drive: accel_max, full brake:
+    DECEL_REACH); where the band is out of reach, its reachable edge. This also puts the grid's points
+    where the car can go, so the first steps are planned finely."""
+    down = np.maximum(0.0, v0 - DECEL_REACH * t)
+    up = np.maximum(v0 + max(accel_max, 0.0) * t, down)
+    return np.clip(lo, down, up), np.clip(hi, down, up)
 
 
 def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slope: np.ndarray, dt: float,
@@ -115,11 +121,22 @@ class EcoMpc:
         stand = ref.standing(tk)
         k_n = int(np.argmax(stand)) + 1 if stand.any() else self.n  # end at the first stop in sight
         tk = tk[:k_n]
-        lo, hi = reachable_band(*ref.band(tk), v0, tk - t0)
+        lo, hi = ref.band(tk)
+        margin = np.minimum(self.settings.margin_mps, 0.5 * (hi - lo))
+        slope0 = float(ref.slope(d0))
+        accel_max = ACCEL_MARGIN * (self.phys.limits.drive_force_available(v0) - bias_n
+                                    - float(self.phys.resist(v0, slope0))) / self.phys.eff_mass
+        lo, hi = reachable_band(np.where(lo > 0, lo + margin, lo), np.where(hi > 0, hi - margin, hi), v0, tk - t0,
+                                accel_max)
         target = float(ref.distance(tk[-1])) - d0
         d_ref = ref.distance(np.concatenate([[t0], tk[:-1]]))
         slope = ref.slope(d0 + d_ref - d_ref[0])
-        speeds, _lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n, self.settings)
+        try:
+            speeds, _lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n, self.settings)
+        except SolveFailure:  # the car cannot get back into the band in time (at its power limit, say):
+            # plan the best it can from anywhere below the band, as close to the distance as it gets
+            lo = np.maximum(0.0, v0 - DECEL_REACH * (tk - t0))
+            speeds, _lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n, self.settings)
         accel = np.diff(speeds) / dt
         force = self.phys.eff_mass * accel + bias_n + self.phys.resist_np(speeds[:-1], slope)
         return Plan(t0, dt, force, speeds)

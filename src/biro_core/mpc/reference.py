@@ -45,7 +45,7 @@ class Reference:
             self._route_d = None
 
     def speed(self, t: np.ndarray | float) -> np.ndarray:
-        return np.interp(t, self.t, self.v, right=0.0)
+        return np.interp(t, self.t, self.v)  # beyond the end: its last speed (a stop, or a cut cycle)
 
     def distance(self, t: np.ndarray | float) -> np.ndarray:
         return np.interp(t, self.t, self.d)

@@ -47,6 +47,10 @@ class TrackingMpc:
         self._wf = self.w.force_change / self.mass**2
         self._dtd = self._wf * (dmat.T @ dmat)
         self._tril = np.tril(np.ones((n, n), dtype=bool))
+        # the profile's drive force over speed, tabulated once (2 mm/s steps: < 0.01 N from the function)
+        lim = physics.limits
+        self._v_tab = np.linspace(0.0, lim.top_speed_mps, int(lim.top_speed_mps / 0.002) + 1)
+        self._f_tab = np.array([lim.drive_force_available(float(v)) for v in self._v_tab])
         self._last: Plan | None = None
         self._active: np.ndarray | None = None
 
@@ -86,7 +90,7 @@ class TrackingMpc:
         grad = q * (gamma.T @ err)
         grad[0] -= self._wf * f_prev  # (F[0] − F_prev)² term
         lim = self.phys.limits
-        ub = np.array([lim.drive_force_available(float(v)) for v in vbar])
+        ub = np.interp(vbar, self._v_tab, self._f_tab)
         lb = np.full(n, -lim.max_brake_force_n)
         try:
             force, self._active = solve_box_qp(hess, grad, lb, ub, self._shift_active())
@@ -103,3 +107,62 @@ class TrackingMpc:
         if self._active is None:
             return None
         return np.concatenate([self._active[1:], self._active[-1:]])
+
+
+class TrackingNlp:
+    """The same tracking problem, not linearised, for CasADi's NLP solvers (IPOPT by default, or FATROP):
+    the peer the benchmark runs beside the RTI path. Unknowns F[0..N−1] and v[1..N], the dynamics as
+    equality constraints with the model's nonlinear resistances, the drive power as F·v ≤ P_max."""
+
+    mode = "track"
+
+    def __init__(self, physics: MpcPhysics, ref: Reference, horizon_s: float, dt: float,
+                 weights: TrackingWeights | None = None, solver: str = "ipopt", options: dict | None = None) -> None:
+        import casadi as ca
+
+        self.phys, self.ref, self.dt = physics, ref, dt
+        self.n = n = max(1, int(round(horizon_s / dt)))
+        w = weights or TrackingWeights()
+        m = physics.eff_mass
+        lim = physics.limits
+        f, v = ca.SX.sym("F", n), ca.SX.sym("v", n)
+        p = ca.SX.sym("p", 3 + 2 * n)
+        v0, bias, f_prev = p[0], p[1], p[2]
+        slope, target = p[3 : 3 + n], p[3 + n :]
+        vv = ca.vertcat(v0, v)
+        resist = physics.resist.map(n)(vv[:-1].T, slope.T).T
+        dyn = vv[1:] - vv[:-1] - (dt / m) * (f - resist - bias)
+        df = f - ca.vertcat(f_prev, f[:-1])
+        cost = w.speed * ca.sumsqr(v - target) + (w.force_change / m**2) * ca.sumsqr(df)
+        g = ca.vertcat(dyn, f * vv[:-1])
+        self._lbg = np.concatenate([np.zeros(n), np.full(n, -np.inf)])
+        self._ubg = np.concatenate([np.zeros(n), np.full(n, lim.max_power_w)])
+        self._lbx = np.concatenate([np.full(n, -lim.max_brake_force_n), np.full(n, -1.0)])
+        self._ubx = np.concatenate([np.full(n, lim.max_force_n), np.full(n, lim.top_speed_mps + 1.0)])
+        opts = {"print_time": False}
+        if solver == "ipopt":
+            opts.update({"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
+                         "ipopt.warm_start_init_point": "yes"})
+        opts.update(options or {})
+        self.solver = ca.nlpsol("track", solver, {"x": ca.vertcat(f, v), "p": p, "f": cost, "g": g}, opts)
+        self._x: np.ndarray | None = None
+        self._lam: tuple | None = None
+
+    def solve(self, v0: float, d0: float, t0: float, bias_n: float, f_prev: float) -> Plan:
+        n, dt = self.n, self.dt
+        tk = t0 + dt * np.arange(1, n + 1)
+        target = self.ref.speed(tk)
+        slope = self.ref.slope(d0 + self.ref.distance(t0 + dt * np.arange(n)) - self.ref.distance(t0))
+        if self._x is None:
+            x0 = np.concatenate([np.zeros(n), target])
+        else:
+            x0 = np.concatenate([self._x[1:n], self._x[n - 1 : n], self._x[n + 1 :], self._x[-1:]])
+        args = {"x0": x0, "p": np.concatenate([[v0, bias_n, f_prev], slope, target]), "lbx": self._lbx,
+                "ubx": self._ubx, "lbg": self._lbg, "ubg": self._ubg}
+        res = self.solver(**args)
+        if not self.solver.stats()["success"]:
+            self._x = None
+            raise SolveFailure(f"tracking NLP: {self.solver.stats()['return_status']}")
+        x = np.asarray(res["x"]).ravel()
+        self._x = x
+        return Plan(t0, dt, x[:n], np.concatenate([[v0], x[n:]]))
