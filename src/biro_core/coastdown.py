@@ -51,7 +51,8 @@ PLAN_MARGIN = 0.975  # plan to 97.5 % of the target: the noise estimate of the n
 MAX_PLAN_PAIRS = 50
 MIN_RUN_S = 3.0
 MIN_CLEAN_SHARE = 0.5  # a run whose clean stretch is shorter than this share of it is refused
-OPPOSITE_COS = -0.5  # two runs are "opposite" when their headings differ by more than 120°
+OPPOSITE_COS = -0.5
+OUTLIER_SIGMAS = 6.0  # two runs are "opposite" when their headings differ by more than 120°
 
 
 @dataclass
@@ -431,9 +432,33 @@ def _lag1(res_by_run: list[np.ndarray]) -> float:
 
 
 def fit_runs(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None = None, max_iter: int = 40) -> CoastFit:
-    """C_a, C_r, each run's start speed (and a steady wind when runs go both ways), jointly, with σ."""
+    """C_a, C_r, each run's start speed (and a steady wind when runs go both ways), jointly, with σ.
+
+    Samples whose residual exceeds OUTLIER_SIGMAS robust σ (a CAN dropout reading 0, a spike) are left
+    out and the fit repeated once; white noise reaches 6σ once in 10⁹ samples, so honest data keep all."""
     if not runs:
         raise BiroInputError("no coast-down runs to fit")
+    started = time.perf_counter()
+    fit = _fit_once(veh, runs, fit_wind, max_iter)
+    robust = 1.4826 * float(np.median(np.abs(np.concatenate([r.speed_mps - f for r, f in zip(runs, fit.fitted)]))))
+    keep = [np.abs(r.speed_mps - f) <= OUTLIER_SIGMAS * robust for r, f in zip(runs, fit.fitted)]
+    dropped = sum(int((~k).sum()) for k in keep)
+    if robust > 0 and dropped:
+        cleaned = [_masked(r, k) for r, k in zip(runs, keep)]
+        fit = _fit_once(veh, cleaned, fit_wind, max_iter)
+        fit.notes.insert(0, f"{dropped} outlying speed sample(s) (beyond {OUTLIER_SIGMAS:.0f} robust σ = "
+                            f"{OUTLIER_SIGMAS * robust:.3f} m/s) left out")
+    fit.fit_ms = 1000.0 * (time.perf_counter() - started)
+    return fit
+
+
+def _masked(run: CoastRun, keep: np.ndarray) -> CoastRun:
+    cut = (lambda a: None if a is None else np.asarray(a)[keep])  # noqa: E731
+    return CoastRun(name=run.name, t_s=run.t_s[keep], speed_mps=run.speed_mps[keep], mass_kg=run.mass_kg,
+                    air_density=run.air_density, slope=cut(run.slope), heading_rad=cut(run.heading_rad), note=run.note)
+
+
+def _fit_once(veh: Vehicle, runs: list[CoastRun], fit_wind: bool | None, max_iter: int) -> CoastFit:
     started = time.perf_counter()
     opposite = _wind_axis(runs)
     fit_wind = opposite if fit_wind is None else fit_wind

@@ -270,3 +270,18 @@ def test_closed_form_and_integrator_agree(wind):
         bumped[c] += h
         fd = (cd._closed_form(VEH, run, *bumped)[0] - v_cf) / h
         np.testing.assert_allclose(jac[:, c], fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+
+
+def test_a_speed_dropout_is_left_out_not_fitted():
+    """Two CAN dropouts reading 0 km/h and a spike: left out with a note, C_a as without them."""
+    t, v, _x = synth.truth_run(12.5, 10 / 3.6, 0.05)
+    rng = np.random.default_rng(8)
+    clean = v + rng.normal(0, NOISE, t.size)
+    bad = clean.copy()
+    bad[[100, 101]] = 0.0
+    bad[300] += 3.0
+    ref = cd.fit_runs(VEH, [_run(t, clean)])
+    fit = cd.fit_runs(VEH, [_run(t, bad)])
+    assert fit.notes[0].startswith("3 outlying speed sample(s)")
+    assert fit.c_a == pytest.approx(ref.c_a, abs=0.1 * ref.sigma_c_a)
+    assert fit.rmse_speed_mps == pytest.approx(NOISE, rel=0.1)
