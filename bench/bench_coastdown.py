@@ -46,13 +46,15 @@ def runs_of(truth, rng, headings=None, slope=None, noise=NOISE):
     return out
 
 
-def time_fit(runs, repeat=50) -> tuple[float, float, cd.CoastFit]:
-    times = []
+def time_fit(runs, repeat=50) -> tuple[float, float, float, cd.CoastFit]:
+    """Median and best wall time, and median CPU time of this process (the machine is shared), ms."""
+    times, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fit = cd.fit_runs(VEH, runs)
         times.append(1000 * (time.perf_counter() - t0))
-    return float(np.median(times)), float(np.min(times)), fit
+        cpu.append(1000 * (time.process_time() - c0))
+    return float(np.median(times)), float(np.min(times)), float(np.median(cpu)), fit
 
 
 GEKKO_SCRIPT = r"""
@@ -122,7 +124,7 @@ def main() -> None:
     rng = np.random.default_rng(12)
 
     print(f"# noise: white, σ_v = {NOISE} m/s; truth C_a {C_A}, C_r {C_R}; Biro 449 kg, J 1.07, A 1.3 m², ρ 1.2")
-    print("\n## 1. fit time, 4-run set at 20 ms sampling (median / best of 50)")
+    print("\n## 1. fit time, 4-run set at 20 ms sampling (wall median / best, CPU median, of 50)")
     sets = {
         "4 × paper-like, flat, 28 → 14 km/h": ([synth.truth_run(28 / 3.6, 14 / 3.6, 0.02) for _ in range(4)], None),
         "4 × flat 45 → 15 km/h, 2 each way, 1 m/s wind": (
@@ -132,10 +134,11 @@ def main() -> None:
     gekko_ok = Path(args.gekko).exists()
     for label, (truth, headings) in sets.items():
         runs = runs_of(truth, rng, headings)
-        med, best, fit = time_fit(runs)
+        med, best, cpu, fit = time_fit(runs)
         n = sum(r.t_s.size for r in runs)
-        print(f"{label}: {n} samples, fit {med:.2f} ms (best {best:.2f}); C_a {fit.c_a:.4f} ± {fit.sigma_c_a:.4f}, "
-              f"C_r {fit.c_r:.5f} ± {fit.sigma_c_r:.5f}, corr {fit.corr:+.3f}, {fit.iterations} iterations")
+        print(f"{label}: {n} samples, fit {med:.2f} ms (best {best:.2f}, CPU {cpu:.2f}); "
+              f"C_a {fit.c_a:.4f} ± {fit.sigma_c_a:.4f}, C_r {fit.c_r:.5f} ± {fit.sigma_c_r:.5f}, "
+              f"corr {fit.corr:+.3f}, {fit.iterations} iterations")
         if gekko_ok and headings is None:
             g = gekko_fit(args.gekko, [(r.t_s, r.speed_mps) for r in runs])
             if g:
