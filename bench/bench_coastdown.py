@@ -124,9 +124,10 @@ def main() -> None:
     rng = np.random.default_rng(12)
 
     print(f"# noise: white, σ_v = {NOISE} m/s; truth C_a {C_A}, C_r {C_R}; Biro 449 kg, J 1.07, A 1.3 m², ρ 1.2")
-    print("\n## 1. fit time, 4-run set at 20 ms sampling (wall median / best, CPU median, of 50)")
+    print("\n## 1. fit time, 4-run sets at 20 ms sampling and one at 200 ms (wall median / best, CPU median, of 50)")
     sets = {
         "4 × paper-like, flat, 28 → 14 km/h": ([synth.truth_run(28 / 3.6, 14 / 3.6, 0.02) for _ in range(4)], None),
+        "4 × paper-like at 200 ms": ([synth.truth_run(28 / 3.6, 14 / 3.6, 0.2) for _ in range(4)], None),
         "4 × flat 45 → 15 km/h, 2 each way, 1 m/s wind": (
             [synth.truth_run(12.5, 15 / 3.6, 0.02, heading_deg=hd, wind_mps=1.0) for hd in (0, 180, 0, 180)],
             [0, 180, 0, 180]),
