@@ -51,8 +51,10 @@ PLAN_MARGIN = 0.975  # plan to 97.5 % of the target: the noise estimate of the n
 MAX_PLAN_PAIRS = 50
 MIN_RUN_S = 3.0
 MIN_CLEAN_SHARE = 0.5  # a run whose clean stretch is shorter than this share of it is refused
-OPPOSITE_COS = -0.5
-OUTLIER_SIGMAS = 6.0  # two runs are "opposite" when their headings differ by more than 120°
+OPPOSITE_COS = -0.5  # two runs are "opposite" when their headings differ by more than 120°
+OUTLIER_SIGMAS = 6.0
+TORQUE_COLUMN = "motor_torque_nm"  # an extra telemetry column (motor side, N·m), used where a ride logs it
+TORQUE_SHARE = 0.2  # |motor force at the wheels| above this share of the rolling resistance counts as traction
 
 
 @dataclass
@@ -132,6 +134,23 @@ def _longest_true(mask: np.ndarray) -> tuple[int, int]:
     return best
 
 
+def torque_limit_nm(profile: Profile, mass_kg: float) -> float:
+    """The motor torque (N·m) that puts TORQUE_SHARE of the rolling resistance on the road: T·i/r, with the
+    gear ratio i of the profile's drive_map (1 for hub motors) and its wheel radius r."""
+    gear = profile.effect_values("drive_map")["gear_ratio"] if "drive_map" in profile.model else 1.0
+    c_r = profile.effect_values("rolling")["c_r"]
+    return TORQUE_SHARE * mass_kg * G * c_r * profile.vehicle["wheel_radius_m"] / gear
+
+
+def torque_mask(tel: Telemetry, limit_nm: float) -> tuple[np.ndarray, str]:
+    """Samples where the logged motor torque (extra column motor_torque_nm) exceeds the limit; none if not logged."""
+    if TORQUE_COLUMN not in tel.columns or not tel.has(TORQUE_COLUMN):
+        return np.zeros(len(tel), dtype=bool), ""
+    torque = np.nan_to_num(np.asarray(tel.columns[TORQUE_COLUMN], dtype=float))
+    bad = np.abs(torque) > limit_nm
+    return bad, (f"motor torque up to {np.abs(torque[bad]).max():.1f} N·m (limit {limit_nm:.1f})" if bad.any() else "")
+
+
 def traction_mask(tel: Telemetry, current_a: np.ndarray, max_current_a: float) -> tuple[np.ndarray, str]:
     """Samples where the drive works (battery current off its standstill draw, or a pedal pressed).
 
@@ -178,6 +197,9 @@ def run_from_ride(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | No
     t = np.asarray(tel.columns["t_s"], dtype=float)
     v = np.asarray(tel.columns["speed_mps"], dtype=float)
     bad, what = traction_mask(tel, drive_current(tel), profile.battery["max_discharge_current_a"])
+    by_torque, said = torque_mask(tel, torque_limit_nm(profile, veh.vehicle_mass_kg + tel.crew_mass_kg))
+    bad |= by_torque
+    what = "; ".join(filter(None, (what, said)))
     i0, i1 = _longest_true(~bad & (v > MIN_SPEED_MPS))
     note = ""
     if bad.any():
@@ -207,8 +229,9 @@ def detect_segments(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | 
 
     No traction = the battery current within the tolerance of `traction_mask` around the standstill
     draw (the median current while the car stands, below the profile's standstill speed), neither
-    pedal pressed where logged, the speed above MIN_SPEED_MPS; kept when ≥ MIN_SEGMENT_S long and the
-    speed changes by ≥ MIN_SEGMENT_DROP_MPS. Slope, heading and ρ as for a run (`prepare_ride`)."""
+    pedal pressed and the motor torque (extra column motor_torque_nm) within `torque_limit_nm` where
+    logged, the speed above MIN_SPEED_MPS; kept when ≥ MIN_SEGMENT_S long and the speed changes by
+    ≥ MIN_SEGMENT_DROP_MPS. Slope, heading and ρ as for a run (`prepare_ride`)."""
     veh = veh or vehicle_of(profile)
     prep = prepare_ride(tel, profile)
     tel = prep.telemetry
@@ -226,6 +249,7 @@ def detect_segments(tel: Telemetry, profile: Profile, name: str, veh: Vehicle | 
     for col in ("accel_pedal", "brake_pedal"):
         if tel.has(col):
             coast &= np.nan_to_num(np.asarray(tel.columns[col], dtype=float)) <= 0.02
+    coast &= ~torque_mask(tel, torque_limit_nm(profile, veh.vehicle_mass_kg + tel.crew_mass_kg))[0]
     rho_all = prep.inputs.air_density
     found = []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], coast.astype(int), [0]])))

@@ -54,7 +54,7 @@ def truth_run(v0: float, v_end: float, dt: float, c_a: float = 0.46, c_r: float 
 
 
 def telemetry(t, v, *, heading_deg: float | None = None, elevation=None, current=None, accel_pedal=None,
-              aux_power_w=None, source: str = "run.csv"):
+              aux_power_w=None, motor_torque_nm=None, source: str = "run.csv"):
     """A telemetry ride of a coast-down: 48 V, the standstill draw of 1.5 A (plus what `current` adds)."""
     n = t.size
     cols = {"t_s": t, "speed_mps": np.maximum(v, 0.0), "battery_voltage_v": np.full(n, 48.0),
@@ -67,4 +67,6 @@ def telemetry(t, v, *, heading_deg: float | None = None, elevation=None, current
         cols["accel_pedal"] = accel_pedal
     if aux_power_w is not None:
         cols["aux_power_w"] = aux_power_w
+    if motor_torque_nm is not None:
+        cols["motor_torque_nm"] = motor_torque_nm  # an extra column: kept by the reader, used by the coast-down
     return telemetry_from_columns(cols, {"vehicle": "biro", "crew_mass_kg": "80"}, source=source)

@@ -285,3 +285,17 @@ def test_a_speed_dropout_is_left_out_not_fitted():
     assert fit.notes[0].startswith("3 outlying speed sample(s)")
     assert fit.c_a == pytest.approx(ref.c_a, abs=0.1 * ref.sigma_c_a)
     assert fit.rmse_speed_mps == pytest.approx(NOISE, rel=0.1)
+
+
+def test_logged_motor_torque_is_traction_even_when_the_current_hides_it(tmp_path, capsys):
+    """A torque log (extra column motor_torque_nm) catches traction the current does not show (a slow or
+    filtered current log): 20 N·m for 10 s mid-run is refused; 2 N·m of sensor offset is not traction."""
+    t, v, _x = synth.truth_run(12.5, 5 / 3.6, 0.05)
+    limit = cd.torque_limit_nm(PROFILE, synth.MASS)
+    assert limit == pytest.approx(0.2 * synth.MASS * 9.81 * 0.032 * 0.2526, rel=1e-9)  # Biro: hub motors, i = 1
+    pushed = np.where((t > 8.0) & (t < 18.0), 20.0, 0.0)
+    path = _write(tmp_path, "torque.csv", synth.telemetry(t, v, motor_torque_nm=pushed))
+    assert main(["coastdown", path]) == 2
+    assert "motor torque up to 20.0" in capsys.readouterr().err
+    offset = _write(tmp_path, "offset.csv", synth.telemetry(t, v, motor_torque_nm=np.full(t.size, 2.0)))
+    assert main(["coastdown", offset]) == 0
