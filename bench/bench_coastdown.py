@@ -188,6 +188,14 @@ def main() -> None:
         print(f"{label} ({truth[2][-1]:.0f} m, {truth[0][-1]:.1f} s): σ(C_a) {fit.sigma_c_a:.4f}, "
               f"σ(C_r) {fit.sigma_c_r:.5f}, corr {fit.corr:+.3f}; advice: {cd.advise(VEH, fit).text}")
 
+    for dt in (0.2, 0.02):
+        down = synth.truth_run(28 / 3.6, 14 / 3.6, dt, heading_deg=0.0, slope_of_x=lambda x: PAPER_SLOPE)
+        up = synth.truth_run(28 / 3.6, 14 / 3.6, dt, heading_deg=180.0, slope_of_x=lambda x: -PAPER_SLOPE)
+        runs = runs_of([down], rng, [0.0], PAPER_SLOPE) + runs_of([up], rng, [180.0], -PAPER_SLOPE)
+        fit = cd.fit_runs(VEH, runs)
+        print(f"down-and-up pair on the paper's road (1.6 %, 28 → 14 km/h each, {up[2][-1]:.0f} m up), "
+              f"{1000 * dt:.0f} ms, wind fitted: σ(C_a) {fit.sigma_c_a:.4f}, σ(C_r) {fit.sigma_c_r:.5f}")
+
     print("\n## 4. Table 1 in spirit: one paper-like run per tyre pressure and sampling (C_a 0.46 throughout)")
     print("pressure  C_r true | 20 ms: C_a ± σ        C_r ± σ           | 200 ms: C_a ± σ       C_r ± σ")
     sig_cr, sig_ca = {}, {}
