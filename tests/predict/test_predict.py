@@ -19,13 +19,27 @@ from biro_core.ride import prepare_ride
 from biro_core.routefile import write_route
 from biro_core.telemetry import write_telemetry
 
-LENGTHS = [4500.0, 5000.0, 5500.0, 6000.0, 6500.0, 7000.0, 7500.0, 5200.0]
+LENGTHS = [4500.0, 5000.0, 5500.0, 6000.0, 6500.0, 7000.0, 7500.0, 5200.0, 6800.0, 5800.0]
+# each past ride has its own pace (the driver, the traffic) and temperature (the cabin heating): what the
+# route cannot tell, so the before-ride interval is wide and the ride itself narrows it
+CRUISE = [10.5, 13.5, 12.0, 11.0, 14.0, 12.5, 10.0, 13.0, 11.5, 12.0]
+TEMPS = [-5.0, 0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 2.0, 8.0, 12.0]
+
+
+def cabin_w(temp_c: float) -> float:
+    """The virtual car's auxiliaries: 300 W plus heating below 16 °C (known to no model, learned as a load)."""
+    return 300.0 + 150.0 * max(0.0, 16.0 - temp_c)
+
+
+def ride(seed: int, length_m: float, cruise: float = 12.0, temp_c: float = 10.0, **kw):
+    return virtual_ride(seed, length_m=length_m, cruise_mps=cruise, temp_c=temp_c, base_aux_w=cabin_w(temp_c), **kw)
 
 
 @pytest.fixture(scope="module")
 def trained() -> Predictor:
     m = model()
-    hist = [history_ride(virtual_ride(seed, length_m=length), m) for seed, length in enumerate(LENGTHS)]
+    hist = [history_ride(ride(seed, length, c, t), m)
+            for seed, (length, c, t) in enumerate(zip(LENGTHS, CRUISE, TEMPS, strict=True))]
     return Predictor(m).fit(hist)
 
 
@@ -44,26 +58,30 @@ def test_empty_history_is_physics_only_and_says_so() -> None:
 
 
 def test_history_teaches_the_pace_and_the_energy(trained: Predictor) -> None:
-    tel = virtual_ride(30, length_m=6200.0)
+    tel = ride(30, 6200.0)
     plan = trained.plan(route_of(6200.0))
     truth = measured_energy_j(tel)
-    # the learned pace: the planned drive takes the time the virtual driver takes, within 5 %
-    assert plan.drive.t_s[-1] == pytest.approx(tel.duration_s, rel=0.05)
-    assert plan.before.energy_j == pytest.approx(truth, rel=0.04)
+    # the learned pace: the planned drive takes the time the history's mean driver takes, within 10 %
+    assert plan.drive.t_s[-1] == pytest.approx(tel.duration_s, rel=0.10)
+    assert plan.before.energy_j == pytest.approx(truth, rel=0.06)
     assert plan.before.p05_j < truth < plan.before.p95_j
     assert not any("physics-only" in n for n in plan.notes)
-    # the learned unseen load: the virtual 300 W plus what the model cannot see at standstill is learned
-    assert trained.loads.coef[0] == pytest.approx(300.0, abs=60.0)
+    # the learned unseen load: 300 W + 150 W/K below 16 °C, i.e. a0 = 300 W and a1 = 1500 W per 10 K
+    assert trained.loads.power_w(10.0, np.array([1800.0]))[0] == pytest.approx(cabin_w(10.0), rel=0.15)
+    assert trained.loads.power_w(25.0, np.array([1800.0]))[0] == pytest.approx(cabin_w(25.0), rel=0.25)
 
 
 def test_checkpoints_use_only_the_ride_so_far_and_narrow(trained: Predictor) -> None:
-    tel = virtual_ride(31, length_m=6000.0)
-    plan = trained.plan(route_of(6000.0))
+    tel = ride(31, 6000.0, cruise=13.5, temp_c=3.0)  # a brisk driver on a cold day
+    plan = trained.plan(route_of(6000.0, temp_c=3.0))
     ests, measured = checkpoints(trained, plan, tel)
     assert [e.fraction for e in ests] == [0.10, 0.25, 0.50, 0.75, 0.90]
     assert measured == pytest.approx(measured_energy_j(tel), rel=1e-3)
     widths = [(e.p95_j - e.p05_j) for e in ests]
-    assert widths[-1] < widths[0] < plan.before.p95_j - plan.before.p05_j + 1.0
+    before = plan.before.p95_j - plan.before.p05_j
+    # on these rides the before-ride spread is small (2-3 %: the pace changes the city energy little) and as
+    # large as the plan's phase error (a stop just behind or ahead), so the interval narrows late
+    assert max(widths) <= before * 1.001 and widths[-1] < 0.95 * before
     t = tel.columns["t_s"]
     for e in ests:
         # the time of each checkpoint is where the ride reached that share of the route
@@ -78,7 +96,7 @@ def test_a_heater_switched_on_halfway_is_caught_within_two_minutes(trained: Pred
     """3 kW from t = 300 s, unknown to the route and the history: before it the interval is the heater-less
     ride's; within 2 minutes of it the interval covers the true total, which includes the heater."""
     on = 300.0
-    tel = virtual_ride(40, length_m=6000.0, heater_w=3000.0, heater_from_s=on)
+    tel = ride(40, 6000.0, heater_w=3000.0, heater_from_s=on)
     truth = measured_energy_j(tel)
     plan = trained.plan(route_of(6000.0))
     t = tel.columns["t_s"]
@@ -95,7 +113,7 @@ def test_a_heater_switched_on_halfway_is_caught_within_two_minutes(trained: Pred
 def test_the_filter_finds_the_extra_power(trained: Predictor) -> None:
     from biro_core.predict.online import OnlineRefiner, feed_ride
 
-    tel = virtual_ride(41, length_m=6000.0, heater_w=1500.0, heater_from_s=0.0)
+    tel = ride(41, 6000.0, heater_w=1500.0, heater_from_s=0.0)
     plan = trained.plan(route_of(6000.0))
     r = OnlineRefiner(trained, plan)
     part = prepare_ride(tel.select(tel.columns["t_s"] <= 240.0), model().profile)

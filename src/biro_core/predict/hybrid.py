@@ -201,6 +201,9 @@ class Predictor:
         self.rest_weight: np.ndarray | None = None
         self.phase_sigma: np.ndarray | None = None  # spread of (used so far − planned so far) / whole, held out
         self.n_history = 0
+        self.alpha = 1.0  # weight of the physics hybrid against the per-km baseline (fit)
+        self.bias_base = 0.0
+        self.per_km: tuple[float, float, float] | None = None
         self.notes: list[str] = []
         self.calibration: list[tuple[str, float, float]] = []  # per held-out ride: log(measured/predicted), drive ratio
 
@@ -232,13 +235,15 @@ class Predictor:
             test = [r for i, r in enumerate(rides) if i % k == f]
             train = [r for i, r in enumerate(rides) if i % k != f]
             sm, lm = self._train(train)
+            per_km = per_km_model(train)
             for r in test:
                 v = sm.predict(r.seg_x)
                 drive = plan_drive(r.route, v, top_speed_mps=self._top())
                 p, _rl = physics_power(self.model, drive_inputs(drive, r.route, r.route.crew_mass_kg))
                 e_drive = float(np.sum(np.gradient(drive.t_s) * p))
                 e_load = lm.energy_j(r.temp_c, 0.0, float(drive.t_s[-1]))
-                preds.append((r, e_drive, e_load, float(drive.t_s[-1]), self._planned_used(drive, p, lm, r)))
+                preds.append((r, e_drive, e_load, per_km_energy(per_km, r.route),
+                              self._planned_used(drive, p, lm, r)))
                 if e_drive > 0:
                     ratios.append(r.model_drive_j / e_drive)
                 speed_err.append(math.log(max(r.duration_s, 1.0) / max(float(drive.t_s[-1]), 1.0)))
@@ -247,16 +252,27 @@ class Predictor:
         self.drive_factor = float(np.median(ratios)) if ratios else 1.0
         self.calibration = []
         kept = []
-        for r, e_drive, e_load, _t, used in preds:
+        logs_b = []
+        for r, e_drive, e_load, e_base, used in preds:
             e = self.drive_factor * e_drive + e_load
-            if e > 0 and r.measured_j > 0:
+            if e > 0 and r.measured_j > 0 and e_base > 0:
                 logs.append(math.log(r.measured_j / e))
-                kept.append((r, e, used))
+                logs_b.append(math.log(r.measured_j / e_base))
+                kept.append((r, e, e_base, used))
                 self.calibration.append((r.name, logs[-1], r.model_drive_j / e_drive if e_drive > 0 else math.nan))
         n = len(logs)
         self.bias = float(np.mean(logs)) if n else 0.0
+        self.bias_base = float(np.mean(logs_b)) if n else 0.0
+        # the stack: on the log scale, alpha × the hybrid + (1 − alpha) × the per-km baseline, alpha the
+        # held-out least-squares weight (the physics earns its weight where it predicts better)
+        u = -(np.array(logs) - self.bias)
+        v = -(np.array(logs_b) - self.bias_base)
+        dv = v - u
+        self.alpha = float(np.clip(np.sum(v * dv) / max(float(np.sum(dv**2)), 1e-12), 0.0, 1.0)) if n > 2 else 1.0
+        resid = self.alpha * u + (1.0 - self.alpha) * v
+        self.per_km = per_km_model(rides)
         widen = math.sqrt(1.0 + 1.0 / n) * (t_quantile(n - 1) / Z90) if n > 2 else 1.0
-        self.sigma = max(MIN_SIGMA, float(np.std(logs, ddof=1)) * widen) if n > 2 else PHYSICS_ONLY_SIGMA
+        self.sigma = max(MIN_SIGMA, float(np.sqrt(np.sum(resid**2) / (n - 1))) * widen) if n > 2 else PHYSICS_ONLY_SIGMA
         if n > 2:
             # While driving, two estimates of the whole ride: (a) the energy used so far + the plan's rest,
             # (b) the before-ride prediction. (a) carries the plan's phase error (a stop just behind or just
@@ -264,8 +280,8 @@ class Predictor:
             # weight w of (a) with the smallest error and that error's spread, in units of the whole ride's
             # prediction (a relative error of a rest that tends to 0 would explode).
             err_a, err_b = [], []
-            for r, e, (drive_at, load_at) in kept:
-                whole = e * math.exp(self.bias)
+            for r, e, e_base, (drive_at, load_at) in kept:
+                whole = self.stacked(e * math.exp(self.bias), e_base)
                 planned = (self.drive_factor * drive_at + load_at) * math.exp(self.bias)
                 err_a.append(((r.measured_j - r.used_at) - (whole - planned)) / whole)
                 err_b.append(np.full(REST_FRACTIONS.size, (r.measured_j - whole) / whole))
@@ -285,8 +301,8 @@ class Predictor:
         self.sigma_speed = float(np.std(speed_err)) if len(speed_err) > 2 else DEFAULT_SIGMA_SPEED
         self.sigma_aux_w = float(np.std(aux_err)) if len(aux_err) > 2 else DEFAULT_SIGMA_AUX_W
         self.notes = [f"learned from {len(rides)} ride(s), {self.family} speed model; calibrated by {k}-fold by ride: "
-                      f"drive factor {self.drive_factor:.3f}, bias {self.bias * 100:+.1f} %, "
-                      f"spread {self.sigma * 100:.1f} %"]
+                      f"drive factor {self.drive_factor:.3f}, bias {self.bias * 100:+.1f} %, weight of the physics "
+                      f"against the per-km baseline {self.alpha:.2f}, spread {self.sigma * 100:.1f} %"]
         return self
 
     def _planned_used(self, drive: Drive, power: np.ndarray, lm: loads_mod.LoadModel,
@@ -322,6 +338,12 @@ class Predictor:
         inside = float(np.clip(deviation_j, -band, band))
         beyond = deviation_j - inside
         return w * inside + beyond, (0.5 * beyond) ** 2
+
+    def stacked(self, hybrid_j: float, base_j: float) -> float:
+        """The before-the-ride estimate: the hybrid (bias applied) stacked with the per-km baseline."""
+        if self.alpha >= 1.0 or base_j <= 0:
+            return hybrid_j
+        return math.exp(self.alpha * math.log(hybrid_j) + (1.0 - self.alpha) * (math.log(base_j) + self.bias_base))
 
     def _top(self) -> float:
         return float(self.model.profile.vehicle.get("top_speed_mps", 60.0))
@@ -362,6 +384,8 @@ class Predictor:
                     cum_drive_j=np.array(cum_d), cum_road_j=np.array(cum_r), before=None,  # type: ignore[arg-type]
                     usable_j=self.model.profile.energy_j * soc / 100.0, notes=notes)
         e = self.nominal_rest(plan, 0.0, 0.0, np.zeros(3))
+        if self.per_km is not None:
+            e = self.stacked(e, per_km_energy(self.per_km, route))
         lo, hi = e * math.exp(-Z90 * self.sigma), e * math.exp(Z90 * self.sigma)
         plan.before = Estimate(e, lo, hi, range_km(plan.usable_j, e, route.length_m), 0.0, 0.0)  # e: the median
         return plan
@@ -384,6 +408,26 @@ class Predictor:
         base = (self.drive_factor * e_drive + e_load) * math.exp(self.bias)
         aux_s = AUX_TAU_S * (1.0 - math.exp(-t_rest / AUX_TAU_S))  # ∫ exp(−t/τ) dt over the rest
         return base + float(x[0]) * aux_s + float(x[1]) * self.drive_factor * e_road
+
+
+def per_km_model(rides: list[HistoryRide]) -> tuple[float, float, float]:
+    """The issue's best simple predictor, learned from rides: energy per metre linear in the ambient
+    temperature (slope J/m/K, intercept J/m, the mean temperature for routes without one); the fleet
+    average when the temperatures do not spread."""
+    e = np.array([r.measured_j for r in rides])
+    d = np.array([r.route.length_m for r in rides])
+    temp = np.array([np.nan if r.temp_c is None else r.temp_c for r in rides])
+    ok = np.isfinite(temp)
+    if ok.sum() >= 3 and np.ptp(temp[ok]) > 1.0:
+        slope, icpt = np.polyfit(temp[ok], (e / d)[ok], 1, w=np.sqrt(d[ok]))
+        return float(slope), float(icpt), float(np.mean(temp[ok]))
+    return 0.0, float(e.sum() / d.sum()), float(np.nanmean(temp)) if ok.any() else 15.0
+
+
+def per_km_energy(model: tuple[float, float, float], route: RouteFile) -> float:
+    slope, icpt, mean_t = model
+    temp = route.ambient_temp_c
+    return max((slope * (mean_t if temp is None else temp) + icpt) * route.length_m, 1.0)
 
 
 def t_quantile(dof: int) -> float:

@@ -57,6 +57,7 @@ class OnlineRefiner:
         kf.P = np.diag([predictor.sigma_aux_w**2, SIGMA_ROAD**2, predictor.sigma_speed**2])
         kf.F = np.eye(3)
         self.kf = kf
+        self.p0 = kf.P.copy()
         self.updates = 0
 
     def _predict_step(self, dt: float) -> None:
@@ -100,9 +101,10 @@ class OnlineRefiner:
         rest = total - used_j
         j = self._jacobian(d_now, t_now)
         # the plan's held-out spread for the rest of the ride from here already holds the usual spread of
-        # the loads and the pace; the states' uncertainty counts where it is larger (after a sudden change)
+        # the loads and the pace (the states' prior): only the states' uncertainty beyond their prior adds
         whole = self.plan.before.energy_j
-        var = max(float(j @ self.kf.P @ j), (self.predictor.rest_sigma(fraction) * whole) ** 2) + var_dev
+        excess = max(0.0, float(j @ (self.kf.P - self.p0) @ j))
+        var = (self.predictor.rest_sigma(fraction) * whole) ** 2 + excess + var_dev
         sd = math.sqrt(max(var, 0.0))
         length = self.plan.route.length_m
         left_m = max(length - d_now, 1.0)

@@ -1,0 +1,322 @@
+"""The hybrid predictor on the real BMW i3 trips (TUM), leave-one-trip-out, beside the issue's baselines.
+
+    .venv/bin/python bench/study_predict.py [--work DIR] [--families knn,gbt,linear] [--plots DIR]
+
+For each of the 27 trips: the route is the trip's own (`route_from_ride`: distance, elevation, start
+temperature, SOC, crew, start time; no stop lines, no speed limits — the TUM logs have none), the history
+is the other 26 trips; nothing of the held-out trip is learned. Printed:
+
+1. trip-energy error before the ride and at 10/25/50/75/90 % of the route (median and p90 of |error|),
+   beside the issue's baselines computed here by the same code on the same trips: fleet-average Wh/km ×
+   distance; Wh/km linear in the ambient temperature × distance; the guess-o-meter (energy so far per km ×
+   total distance) after 25/50/75 %;
+2. calibration: the share of trips whose measured energy lies in [p05, p95], per checkpoint;
+3. the speed-model families (the paper's Tables 3–4): per family, the held-out segment speeds' linear
+   correlation (LC) and mean relative error (RE), and the before-the-ride trip-energy error;
+4. the error of the remaining range against the share driven (with --plots, also as figures).
+
+Caveat: the physics is the bundled bmw_i3 profile, calibrated by bench/study_real_data.py on all 27 trips
+(8 parameters): the physics part has seen the held-out trip; the learned parts (speed, loads, calibration)
+have not. ~6 min on the shared 2-core machine (27 × 6 preparations of a 10 Hz trip).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT / "tests" / "realdata"))
+
+from i3_trips import SUMMER, WINTER  # noqa: E402  (one list of trips, tests and studies)
+
+from biro_core.importers import import_ride  # noqa: E402
+from biro_core.model import Model  # noqa: E402
+from biro_core.numerics import cumulative_trapezoid  # noqa: E402
+from biro_core.predict import Predictor, history_ride, refine  # noqa: E402
+from biro_core.predict.online import CHECKPOINTS  # noqa: E402
+from biro_core.predict.speed import SpeedModel  # noqa: E402
+from biro_core.profile import load_profile  # noqa: E402
+from biro_core.ride import load_ride, prepare_ride  # noqa: E402
+from biro_core.routefile import route_from_ride  # noqa: E402
+from biro_core.telemetry import write_telemetry  # noqa: E402
+
+GUESS = (0.25, 0.50, 0.75)
+ISSUE = {  # the issue's table: 33 other i3 trips, the 27 shared ones as history
+    "fleet-average Wh/km × distance": (19.7, 33.2),
+    "Wh/km linear in ambient temperature": (8.5, 26.0),
+    "guess-o-meter after 25 %": (36.7, 82.6),
+    "guess-o-meter after 50 %": (20.1, 37.5),
+    "guess-o-meter after 75 %": (10.5, 21.1),
+}
+
+
+def data_dir() -> Path:
+    env = os.environ.get("BIRO_REAL_DATA")
+    base = Path(env) if env else ROOT.parent / "shared" / "data"
+    if not (base / "bmw_i3_tum").is_dir():
+        raise SystemExit(f"real data absent: set BIRO_REAL_DATA (looked in {base})")
+    return base / "bmw_i3_tum"
+
+
+def convert(work: Path) -> list[Path]:
+    out = []
+    for trip in SUMMER + WINTER:
+        path = work / f"{trip}.csv"
+        if not path.exists():
+            write_telemetry(path, import_ride(data_dir() / f"{trip}.csv.gz", "tum-bmw-i3").telemetry)
+        out.append(path)
+    return out
+
+
+def stats(errors: list[float]) -> tuple[float, float]:
+    a = np.abs(np.asarray(errors, dtype=float))
+    return float(np.median(a)), float(np.percentile(a, 90))
+
+
+class Trip:
+    """One trip, prepared once: telemetry, route, distance, measured energy, cut points."""
+
+    def __init__(self, path: Path, model: Model) -> None:
+        self.name = path.stem
+        self.tel = load_ride(path)
+        self.ride = prepare_ride(self.tel, model.profile)
+        self.hist = history_ride(self.tel, model, self.ride)
+        self.route = route_from_ride(self.tel)
+        t = self.tel.column("t_s")
+        self.t = t
+        self.dist = cumulative_trapezoid(np.nan_to_num(self.tel.column("speed_mps")), t)
+        power = self.tel.column("battery_voltage_v") * self.tel.column("battery_current_a")
+        self.cum_e = cumulative_trapezoid(power, t)
+        self.energy = self.ride.measured_energy_j
+        self.km = self.route.length_m / 1000.0
+        self.temp = self.route.ambient_temp_c
+        self.parts: dict[float, object] = {}
+
+    def cut(self, fraction: float, model: Model):
+        """The ride prepared from its samples up to `fraction` of the route only (cached)."""
+        if fraction not in self.parts:
+            k = int(np.searchsorted(self.dist, fraction * self.route.length_m))
+            self.parts[fraction] = prepare_ride(self.tel.select(self.t <= self.t[k]), model.profile)
+        return self.parts[fraction]
+
+    def used_at(self, fraction: float) -> tuple[float, float]:
+        """(energy used, distance driven) when the ride reaches `fraction` of the route."""
+        k = int(np.searchsorted(self.dist, fraction * self.route.length_m))
+        return float(self.cum_e[k]), float(self.dist[k])
+
+
+def baselines(test: Trip, others: list[Trip]) -> dict[str, float]:
+    """The issue's baselines for one held-out trip (signed error, % of measured)."""
+    e = np.array([o.energy for o in others])
+    km = np.array([o.km for o in others])
+    temp = np.array([o.temp if o.temp is not None else np.nan for o in others])
+    out = {"fleet-average Wh/km × distance": e.sum() / km.sum() * test.km}
+    ok = np.isfinite(temp)
+    slope, icpt = np.polyfit(temp[ok], (e / km)[ok], 1)
+    out["Wh/km linear in ambient temperature"] = (slope * (test.temp or float(np.nanmean(temp))) + icpt) * test.km
+    for f in GUESS:
+        used, dist = test.used_at(f)
+        out[f"guess-o-meter after {f * 100:.0f} %"] = used / max(dist, 1.0) * test.route.length_m
+    return {k: (v - test.energy) / test.energy * 100.0 for k, v in out.items()}
+
+
+def segment_metrics(family: str, test: Trip, others: list[Trip]) -> tuple[np.ndarray, np.ndarray]:
+    x = np.vstack([o.hist.seg_x for o in others])
+    y = np.concatenate([o.hist.seg_speed for o in others])
+    return SpeedModel(family).fit(x, y).predict(test.hist.seg_x), test.hist.seg_speed
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", default="/tmp/biro-predict", help="folder for the converted trips")
+    ap.add_argument("--families", default="knn,gbt,linear")
+    ap.add_argument("--plots", default=None, help="folder for the reliability and range-error figures")
+    ap.add_argument("--only-soc", action="store_true", help="only the SoC-energy and Twizy sections (fast)")
+    args = ap.parse_args()
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    model = Model(load_profile("bmw_i3"))
+    trips = [Trip(p, model) for p in convert(work)]
+    print(f"{len(trips)} trips prepared in {time.time() - t0:.0f} s")
+    if args.only_soc:
+        soc_cost(trips, model.profile.energy_j)
+        twizy(data_dir())
+        return 0
+    families = args.families.split(",")
+    main_family = families[0]
+    rows: dict[str, dict[str, float]] = {}
+    inside: dict[str, list[bool]] = {}
+    range_err: list[tuple[float, float]] = []
+    fam_err: dict[str, list[float]] = {f: [] for f in families}
+    fam_seg: dict[str, tuple[list, list]] = {f: ([], []) for f in families}
+    for i, test in enumerate(trips):
+        others = [o for j, o in enumerate(trips) if j != i]
+        row = baselines(test, others)
+        for fam in families:
+            pred = Predictor(model, family=fam).fit([o.hist for o in others])
+            plan = pred.plan(test.route)
+            fam_err[fam].append((plan.before.energy_j - test.energy) / test.energy * 100.0)
+            v, actual = segment_metrics(fam, test, others)
+            fam_seg[fam][0].append(v)
+            fam_seg[fam][1].append(actual)
+            if fam != main_family:
+                continue
+            row["hybrid before the ride"] = fam_err[fam][-1]
+            inside.setdefault("before", []).append(plan.before.p05_j <= test.energy <= plan.before.p95_j)
+            for f in CHECKPOINTS:
+                est = refine(pred, plan, test.cut(f, model))
+                key = f"hybrid at {f * 100:.0f} %"
+                row[key] = (est.energy_j - test.energy) / test.energy * 100.0
+                inside.setdefault(key, []).append(est.p05_j <= test.energy <= est.p95_j)
+                # remaining range: predicted against what the energy actually left would give at the rest's
+                # true consumption (the usable energy left / the measured consumption of the rest)
+                used, dist = test.used_at(f)
+                rest_km = max(test.km - dist / 1000.0, 0.1)
+                true_rest_per_km = (test.energy - used) / rest_km
+                if est.range_km is not None and true_rest_per_km > 0:
+                    true_range = max(0.0, plan.usable_j - used) / true_rest_per_km
+                    range_err.append((f, (est.range_km - true_range) / true_range * 100.0))
+        rows[test.name] = row
+        print(f"{test.name}: {test.km:5.1f} km, {test.energy / 3600:6.0f} Wh, "
+              f"before {row['hybrid before the ride']:+6.1f} %, 50 % {row.get('hybrid at 50 %', math.nan):+6.1f} %"
+              f"  ({time.time() - t0:.0f} s)", flush=True)
+
+    names = list(next(iter(rows.values())))
+    print("\n## Trip-energy error, leave-one-trip-out over the 27 shared i3 trips (|error| %)\n")
+    print("| predictor | median | p90 | issue's table (33 other trips): median / p90 |")
+    print("|---|---|---|---|")
+    order = [n for n in names if not n.startswith("hybrid")] + [n for n in names if n.startswith("hybrid")]
+    for n in order:
+        med, p90 = stats([rows[t][n] for t in rows])
+        ref = ISSUE.get(n)
+        print(f"| {n} | {med:.1f} | {p90:.1f} | {'' if ref is None else f'{ref[0]} / {ref[1]}'} |")
+    print("\n## Calibration: share of trips with the measured energy in [p05, p95] (goal 85-95 %)\n")
+    print("| checkpoint | share |")
+    print("|---|---|")
+    for k, v in inside.items():
+        print(f"| {k} | {np.mean(v) * 100:.0f} % ({sum(v)}/{len(v)}) |")
+    print("\n## Speed-model families (paper Tables 3-4), held out by trip\n")
+    print("| family | segment speed LC | segment speed RE | trip energy before the ride: median / p90 |% |")
+    print("|---|---|---|---|")
+    for fam in families:
+        v = np.concatenate(fam_seg[fam][0])
+        a = np.concatenate(fam_seg[fam][1])
+        ok = np.isfinite(a) & (a > 0.5)
+        lc = float(np.corrcoef(v[ok], a[ok])[0, 1])
+        re = float(np.mean(np.abs(v[ok] - a[ok]) / a[ok]))
+        med, p90 = stats(fam_err[fam])
+        print(f"| {fam} | {lc:.3f} | {re:.3f} | {med:.1f} / {p90:.1f} |")
+    print("(paper Table 3, speed, 80/20 split of one route: KNN LC 0.935 RE 0.134, XGBoost 0.948 / 0.148)")
+    print("\n## Remaining range error against the share driven (predicted vs at the rest's true consumption)\n")
+    print("| share driven | median |error| % | p90 % |")
+    print("|---|---|---|")
+    for f in CHECKPOINTS:
+        errs = [e for ff, e in range_err if ff == f]
+        if errs:
+            med, p90 = stats(errs)
+            print(f"| {f * 100:.0f} % | {med:.1f} | {p90:.1f} |")
+    soc_cost(trips, model.profile.energy_j)
+    twizy(data_dir())
+    if args.plots:
+        plots(Path(args.plots), inside, range_err)
+    print(f"\ntotal {time.time() - t0:.0f} s")
+    return 0
+
+
+def soc_cost(trips: list[Trip], usable_j: float) -> None:
+    """What an energy from the SoC drop (no V·I logged, as in the Twizy trips) costs, measured on the i3 trips,
+    which log both: ΔSoC × capacity against ∫V·I dt, with the nominal pack energy and with the capacity that
+    fits the other trips best (leave-one-out)."""
+    d_soc = np.array([(float(t.tel.column("soc_pct")[0]) - float(t.tel.column("soc_pct")[-1])) / 100.0 for t in trips])
+    e = np.array([t.energy for t in trips])
+    nominal = (d_soc * usable_j - e) / e * 100.0
+    loo = []
+    for i in range(len(trips)):
+        m = np.arange(len(trips)) != i
+        cap = float(np.sum(e[m] * d_soc[m]) / np.sum(d_soc[m] ** 2))
+        loo.append((d_soc[i] * cap - e[i]) / e[i] * 100.0)
+    print("\n## SoC-based trip energy against V·I on the i3 trips (what the Twizy's missing V·I costs)\n")
+    print("| SoC-based energy | median |error| % | p90 % |")
+    print("|---|---|---|")
+    print(f"| ΔSoC × the profile's pack energy | {stats(nominal)[0]:.1f} | {stats(nominal)[1]:.1f} |")
+    print(f"| ΔSoC × capacity fitted on the other trips | {stats(loo)[0]:.1f} | {stats(loo)[1]:.1f} |")
+
+
+def twizy(base: Path) -> None:
+    """The Twizy trips (SoC only, no V·I, no profile of the car): the issue's baselines on SoC-based energy
+    (in % of SoC: the capacity cancels), leave-one-trip-out. The hybrid needs V·I in its history and a
+    vehicle profile, so it is not run here."""
+    import csv
+    import gzip
+
+    files = sorted((base.parent / "renault_twizy").glob("*.csv.gz"))
+    if not files:
+        return
+    trips = []
+    for f in files:
+        with gzip.open(f, "rt", encoding="utf-8", errors="replace") as fh:
+            rows = list(csv.DictReader(fh))
+        soc = np.array([float(r["Soc"]) for r in rows])
+        v = np.array([float(r["Speed"]) for r in rows]) / 3.6
+        dist = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]))])  # 1 Hz
+        trips.append((f.name, soc, dist, float(rows[0]["Temperature"])))
+    errs: dict[str, list[float]] = {}
+    for i, (_n, soc, dist, temp) in enumerate(trips):
+        others = [t for j, t in enumerate(trips) if j != i]
+        used = soc[0] - soc[-1]
+        per_km = np.array([(o[1][0] - o[1][-1]) / (o[2][-1] / 1000) for o in others])
+        km = np.array([o[2][-1] / 1000 for o in others])
+        temps = np.array([o[3] for o in others])
+        preds = {"fleet-average %/km × distance": float(np.sum(per_km * km) / km.sum()) * dist[-1] / 1000}
+        a, b = np.polyfit(temps, per_km, 1)
+        preds["%/km linear in ambient temperature"] = (a * temp + b) * dist[-1] / 1000
+        for f in GUESS:
+            k = int(np.searchsorted(dist, f * dist[-1]))
+            preds[f"guess-o-meter after {f * 100:.0f} %"] = (soc[0] - soc[k]) / max(dist[k], 1.0) * dist[-1]
+        for key, val in preds.items():
+            errs.setdefault(key, []).append((val - used) / used * 100.0)
+    print(f"\n## Renault Twizy, {len(trips)} trips: baselines on SoC-based energy, leave-one-trip-out\n")
+    print("| predictor | median |error| % | p90 % |")
+    print("|---|---|---|")
+    for key, val in errs.items():
+        print(f"| {key} | {stats(val)[0]:.1f} | {stats(val)[1]:.1f} |")
+
+
+def plots(folder: Path, inside: dict[str, list[bool]], range_err: list[tuple[float, float]]) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    folder.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(9, 3.5))
+    FigureCanvasAgg(fig)
+    ax, bx = fig.subplots(1, 2)
+    keys = list(inside)
+    ax.bar(range(len(keys)), [np.mean(inside[k]) * 100 for k in keys], color="#d9731a")
+    ax.axhspan(85, 95, color="#2a9d4a", alpha=0.2, label="goal 85-95 %")
+    ax.axhline(90, color="#2a9d4a", lw=0.8)
+    ax.set_xticks(range(len(keys)), [k.replace("hybrid at ", "") for k in keys], fontsize=8)
+    ax.set_ylabel("trips in [p05, p95] (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    f = np.array([a for a, _ in range_err])
+    e = np.array([b for _, b in range_err])
+    bx.plot(f * 100 + np.random.default_rng(0).uniform(-1, 1, f.size), e, ".", alpha=0.6, color="#1f3b73")
+    bx.axhline(0, color="k", lw=0.6)
+    bx.set_xlabel("share of the route driven (%)")
+    bx.set_ylabel("remaining range error (%)")
+    fig.tight_layout()
+    fig.savefig(str(folder / "predict-calibration.png"), dpi=80)
+    print(f"figure: {folder / 'predict-calibration.png'}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
