@@ -49,6 +49,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RentalInfo.msg"
   "msg/ElevationEstimate.msg"
   "msg/EnergyEstimate.msg"
+  "msg/Advice.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

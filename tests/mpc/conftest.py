@@ -9,6 +9,17 @@ from biro_core.cycles import Cycle
 from biro_core.model import Model
 
 KMH = 1.0 / 3.6
+ROUTE_TEXT = """# biro-route: 1
+# vehicle: biro
+# soc_pct: 80
+distance_m,elevation_m,lat_deg,lon_deg,speed_limit_mps,stop
+0,250,,,8.33,0
+150,252,,,8.33,0
+300,253,,,8.33,1
+450,251,,,6.0,0
+600,250,,,6.0,0
+"""
+
 MISMATCH = {"extra_mass": {"mass_kg": 20.0}, "rolling": {"c_r": 0.035}, "aero": {"c_a": 0.48}}
 
 
@@ -37,3 +48,9 @@ def cycle() -> Cycle:
 @pytest.fixture(scope="module")
 def plant() -> Model:
     return mismatched_car()
+
+
+@pytest.fixture(scope="module")
+def route_text() -> str:
+    """A 600 m route: 30 km/h, a stop line at 300 m, then 6 m/s; 3 m of climb and back (contract §8)."""
+    return ROUTE_TEXT

@@ -42,13 +42,13 @@ class EcoSettings:
     lam_range: tuple[float, float] = (-1500.0, 3000.0)  # J/m
 
 
-def reachable_band(lo: np.ndarray, hi: np.ndarray, v0: float, t: np.ndarray, accel_max: float
+def reachable_band(lo: np.ndarray, hi: np.ndarray, v0: float, t: np.ndarray, up: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """The band cut to the speeds the car can reach from v0 in time t (full drive: accel_max, full brake:
+    """The band cut to the speeds the car can reach from v0 in time t (full drive: `up`, full brake:
     DECEL_REACH); where the band is out of reach, its reachable edge. This also puts the grid's points
     where the car can go, so the first steps are planned finely."""
     down = np.maximum(0.0, v0 - DECEL_REACH * t)
-    up = np.maximum(v0 + max(accel_max, 0.0) * t, down)
+    up = np.maximum(up, down)
     return np.clip(lo, down, up), np.clip(hi, down, up)
 
 
@@ -114,6 +114,9 @@ class EcoMpc:
         self.n = max(2, int(round(horizon_s / dt)))
         self.settings = settings or EcoSettings()
         self.soc = soc
+        lim = physics.limits
+        self._v_tab = np.linspace(0.0, lim.top_speed_mps, 126)
+        self._push_tab = np.array([lim.drive_force_available(float(v)) for v in self._v_tab])
 
     def solve(self, v0: float, d0: float, t0: float, bias_n: float, f_prev: float) -> Plan:
         dt, ref = self.dt, self.ref
@@ -123,11 +126,9 @@ class EcoMpc:
         tk = tk[:k_n]
         lo, hi = ref.band(tk)
         margin = np.minimum(self.settings.margin_mps, 0.5 * (hi - lo))
-        slope0 = float(ref.slope(d0))
-        accel_max = ACCEL_MARGIN * (self.phys.limits.drive_force_available(v0) - bias_n
-                                    - float(self.phys.resist(v0, slope0))) / self.phys.eff_mass
+        up = self._full_drive(v0, bias_n, float(np.max(ref.slope(d0 + ref.distance(tk) - ref.distance(t0)))))
         lo, hi = reachable_band(np.where(lo > 0, lo + margin, lo), np.where(hi > 0, hi - margin, hi), v0, tk - t0,
-                                accel_max)
+                                up[: tk.size])
         target = float(ref.distance(tk[-1])) - d0
         d_ref = ref.distance(np.concatenate([[t0], tk[:-1]]))
         slope = ref.slope(d0 + d_ref - d_ref[0])
@@ -140,6 +141,17 @@ class EcoMpc:
         accel = np.diff(speeds) / dt
         force = self.phys.eff_mass * accel + bias_n + self.phys.resist_np(speeds[:-1], slope)
         return Plan(t0, dt, force, speeds)
+
+    def _full_drive(self, v0: float, bias_n: float, slope: float) -> np.ndarray:
+        """Speeds at full drive from v0 over the horizon (the model's force and resistance at the steepest
+        slope in sight, ACCEL_MARGIN of it): how fast the plan may regain a band it is below."""
+        m, dt = self.phys.eff_mass, self.dt
+        accel = ACCEL_MARGIN * (self._push_tab - bias_n - self.phys.resist_np(self._v_tab, slope)) / m
+        v, out = v0, np.empty(self.n)
+        for k in range(self.n):
+            v = min(v + dt * max(float(np.interp(v, self._v_tab, accel)), 0.0), self._v_tab[-1])
+            out[k] = v
+        return out
 
 
 def offline_optimum(phys: MpcPhysics, ref: Reference, dt: float, soc: float = 0.8,

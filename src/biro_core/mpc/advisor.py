@@ -1,0 +1,168 @@
+"""Live eco-driving advice on a route (contract §7-8): the MPC re-anchored to where the car is.
+
+A route file gives speed limits and stop lines along the distance, not a schedule. The reference is
+the fastest comfortable speed under the limits that stops at every stop line (`speed_profile_over_
+distance`, the paper route's driver), turned into a time trace with a short dwell at each stop. The
+live car is slower or faster than that trace, and waits at red lights as long as they last: each
+advice re-anchors the reference to the car's distance (the instant the trace reached it), so a plan
+always starts from where the car is. The controller is the closed loop's (`EcoMpc` or `TrackingMpc`),
+with the same time budget and the last plan shifted as its fallback.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from biro_core.cycles import PAPER_DRIVING, Cycle, speed_profile_over_distance
+from biro_core.model import Model
+from biro_core.mpc.eco import EcoMpc
+from biro_core.mpc.physics import Conditions, MpcPhysics
+from biro_core.mpc.plan import Plan, SolveFailure
+from biro_core.mpc.reference import KMH, Reference, reachable
+from biro_core.mpc.tracking import TrackingMpc
+from biro_core.route import Route
+from biro_core.routefile import RouteFile
+
+STOP_DWELL_S = 3.0  # how long the reference stands at a stop line
+STEP_M = 1.0
+
+
+def route_cycle(route: RouteFile, top_speed_mps: float, step_m: float = STEP_M) -> Cycle:
+    """The route as a reference trace: speed under its limits (the car's top speed where it has none),
+    0 at its ends and stop lines, over time; its elevation (if any) as the road's slope."""
+    d_file = route.distance_m
+    d = np.arange(0.0, route.length_m + 0.5 * step_m, step_m)
+    d[-1] = route.length_m
+    limit = route.column("speed_limit_mps")
+    cap = np.full(d.size, top_speed_mps)
+    if limit is not None:
+        ok = np.isfinite(limit)
+        cap = np.minimum(cap, np.interp(d, d_file[ok], limit[ok]))
+    stop_col = route.column("stop")
+    stops = sorted({int(np.argmin(np.abs(d - x))) for x in d_file[np.nan_to_num(stop_col) > 0.5]}) \
+        if stop_col is not None else []
+    v = speed_profile_over_distance(d, cap, stops, PAPER_DRIVING)
+    seg_t = np.diff(d) / np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)
+    t = np.concatenate([[0.0], np.cumsum(seg_t)])  # when the trace passes each grid point
+    # stand STOP_DWELL_S at each stop line (and at the start): the knots (t, d) gain a flat stretch
+    t_knots, d_knots = [0.0], [0.0]
+    shift = STOP_DWELL_S
+    for i in range(d.size):
+        t_knots.append(t[i] + shift)
+        d_knots.append(d[i])
+        if i in stops:
+            shift += STOP_DWELL_S
+            t_knots.append(t[i] + shift)
+            d_knots.append(d[i])
+    t_knots.append(t_knots[-1] + STOP_DWELL_S)
+    d_knots.append(d[-1])
+    t_s = np.arange(0.0, t_knots[-1] + 1e-9, 0.1)
+    dist = np.interp(t_s, t_knots, d_knots)
+    speed = np.concatenate([np.diff(dist) / 0.1, [0.0]])  # the trace's own speed: its distance is the route's
+    z = route.elevation()
+    road = None
+    if z is not None:
+        zeros = np.zeros(d_file.size)
+        road = Route(distance_m=d_file, elevation_m=z, heading_rad=zeros, lat_deg=zeros, lon_deg=zeros,
+                     name=route.source)
+    return Cycle("route", t_s, speed, road)
+
+
+@dataclass
+class Advice:
+    """What the mpc node publishes (SI)."""
+
+    distance_m: float
+    reference_speed_mps: float
+    advised_speed_mps: float
+    advised_accel_mps2: float
+    horizon_dt_s: float
+    horizon_speed_mps: np.ndarray
+    expected_saving_wh: float
+    solve_ms: float
+    fallback: bool
+    reason: str = ""
+
+
+@dataclass
+class AdvisorStats:
+    steps: int = 0
+    failures: int = 0
+    solve_ms: list[float] = field(default_factory=list)
+
+
+class Advisor:
+    """The controller on a route, fed the live speed, distance and SOC; no ROS."""
+
+    def __init__(self, model: Model, route: RouteFile, mode: str = "eco", horizon_s: float = 15.0,
+                 dt: float = 0.2, band_kmh: float = 3.0, budget_s: float = 0.1, crew_mass_kg: float | None = None,
+                 ambient_temp_c: float | None = None) -> None:
+        temp = route.ambient_temp_c if ambient_temp_c is None else ambient_temp_c
+        self.phys = MpcPhysics(model, Conditions.for_model(model, crew_mass_kg, 15.0 if temp is None else temp))
+        self.cycle = route_cycle(route, self.phys.limits.top_speed_mps)
+        self.ref = reachable(Reference(self.cycle, band_mps=band_kmh * KMH), self.phys)
+        soc = route.soc_pct / 100.0 if route.soc_pct is not None else 0.8
+        self.ctl = (EcoMpc(self.phys, self.ref, horizon_s, dt, soc=soc) if mode == "eco"
+                    else TrackingMpc(self.phys, self.ref, horizon_s, dt))
+        self.mode, self.dt, self.budget_s = mode, dt, budget_s
+        self.stats = AdvisorStats()
+        self._plan: Plan | None = None
+        self._plan_t = 0.0
+        self._force = 0.0
+
+    def reference_time(self, distance_m: float) -> float:
+        """The last instant the reference trace was at `distance_m`: where it stood (the start, a stop
+        line) the end of its dwell, so a car that waits there (a red light) is advised to go, not to wait
+        again."""
+        i = int(np.searchsorted(self.ref.d, distance_m + 1e-6, side="right")) - 1
+        return float(self.ref.t[min(max(i, 0), self.ref.t.size - 1)])
+
+    def advise(self, speed_mps: float, distance_m: float, soc: float | None = None, now_s: float = 0.0) -> Advice:
+        """Advice for the car at `distance_m` along the route at `speed_mps`; `now_s` is bus time (for the
+        fallback's shift)."""
+        if soc is not None and np.isfinite(soc) and isinstance(self.ctl, EcoMpc):
+            self.ctl.soc = float(soc)
+        t0 = self.reference_time(distance_m)
+        start = time.perf_counter()
+        reason = ""
+        try:
+            plan = self.ctl.solve(max(speed_mps, 0.0), distance_m, t0, 0.0, self._force)
+            if time.perf_counter() - start > self.budget_s:
+                raise SolveFailure(f"over the {1000 * self.budget_s:.0f} ms budget")
+            self._plan, self._plan_t = plan, now_s
+        except SolveFailure as exc:
+            reason = str(exc)
+            plan = None
+        ms = 1000.0 * (time.perf_counter() - start)
+        st = self.stats
+        st.steps += 1
+        st.failures += plan is None
+        st.solve_ms.append(ms)
+        del st.solve_ms[:-600]
+        if plan is None:
+            old = self._plan.shifted(int((now_s - self._plan_t) / self.dt)) if self._plan is not None else None
+            if old is None:
+                return Advice(distance_m, float(self.ref.speed(t0)), float(self.ref.speed(t0 + self.dt)), 0.0,
+                              self.dt, np.zeros(0), 0.0, ms, True, reason)
+            plan = old
+        self._force = float(plan.force[0])
+        return Advice(distance_m, float(self.ref.speed(t0)), float(plan.speed[1]),
+                      float((plan.speed[1] - plan.speed[0]) / self.dt), self.dt, plan.speed.copy(),
+                      self.expected_saving_wh(plan, distance_m, t0), ms, reason != "", reason)
+
+    def expected_saving_wh(self, plan: Plan, distance_m: float, t0: float) -> float:
+        """Cell energy of the reference over the plan's horizon minus the plan's (the model prices both)."""
+        n = plan.force.size
+        tk = t0 + self.dt * np.arange(n + 1)
+        ref_v = self.ref.speed(tk)
+        ref_v[0] = plan.speed[0]
+
+        def energy(v: np.ndarray) -> float:
+            slope = self.ref.slope(distance_m + self.dt * np.cumsum(np.concatenate([[0.0], v[:-2]])))
+            p = self.phys.cell_power_np(v[:-1], np.diff(v) / self.dt, slope, 0.8)
+            return float(np.sum(p) * self.dt)
+
+        return (energy(ref_v) - energy(plan.speed)) / 3600.0

@@ -1,0 +1,146 @@
+"""biro_mpc: the `mpc` node publishes eco-driving advice on /biro/advice (contract §7), thin rclpy glue
+over `biro_core.mpc.advisor.Advisor`.
+
+Subscribes /biro/motor (MotorState: speed, the bus clock) and /biro/battery (BatteryState: SOC as
+`percentage`, 0..1). The distance along the route is the integral of the motor speed over bus time
+(trapezoid, as the car's odometer). With a route (parameter `route`, given by `biro launch --route`)
+it publishes Advice at `rate_hz` of bus time (so a 10x replay still gives `rate_hz` advices per ride
+second); without one it publishes none and says so on /diagnostics. /diagnostics (1 Hz, steady clock):
+solve time (median, p99), failures (solver gave no plan within `budget_ms`: the last plan shifted was
+published instead), no route.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from biro_core.errors import BiroInputError
+from biro_core.model import Model
+from biro_core.mpc.advisor import Advisor
+from biro_core.profile import load_profile
+from biro_core.rostime import split_s, stamp_to_s
+from biro_core.routefile import read_route
+from biro_ros import diagnostics as diag
+from biro_ros.noderunner import run_node
+from biro_ros.params import declare
+
+MAX_GAP_S = 1.0  # a longer gap in the motor stamps (a clock jump, a pause) is not integrated
+
+
+class MpcNode(Node):
+    """Wires the live speed and SOC to the Advisor; no physics here."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("mpc", **kwargs)
+        profile = declare(self, "profile", "biro", "vehicle profile: a bundled name or a YAML path")
+        route = declare(self, "route", "", "route file (contract §8); '' = no route, no advice")
+        mode = declare(self, "mode", "eco", "eco: least energy within the band; track: follow the route's speed",
+                       choices=("eco", "track"))
+        horizon = declare(self, "horizon_s", 15.0, "prediction horizon, s", min_value=0.4, max_value=60.0)
+        dt = declare(self, "dt_s", 0.2, "control step of the plan, s", min_value=0.05, max_value=1.0)
+        band = declare(self, "band_kmh", 3.0, "eco: allowed deviation from the route's speed, km/h",
+                       min_value=0.1, max_value=30.0)
+        self.rate = declare(self, "rate_hz", 5.0, "advice per second of bus time", min_value=0.5, max_value=50.0)
+        budget = declare(self, "budget_ms", 100.0, "a solve longer than this is a failure (fallback)",
+                         min_value=1.0, max_value=5000.0)
+        self.advisor: Advisor | None = None
+        self.no_route = "no route: no advice (biro launch --route ROUTE.csv)"
+        if route:
+            try:
+                model = Model(load_profile(profile))
+                self.advisor = Advisor(model, read_route(route), mode=mode, horizon_s=horizon, dt=dt,
+                                       band_kmh=band, budget_s=budget / 1000.0)
+                self.no_route = ""
+            except BiroInputError as exc:
+                raise ValueError(f"parameter 'route' or 'profile': {exc}") from exc
+        self.distance = 0.0
+        self.soc = math.nan
+        self._last: tuple[float, float] | None = None
+        self._last_pub = -math.inf
+        self.published = 0
+        self.frames = 0  # motor frames taken
+        self.last_reason = ""
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import BatteryState
+
+        from biro_interfaces.msg import Advice, MotorState
+
+        self.Advice = Advice
+        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(MotorState, "/biro/motor", self.on_motor, qos)
+        self.create_subscription(BatteryState, "/biro/battery", self.on_battery, qos)
+        self.pub = self.create_publisher(Advice, "/biro/advice", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def on_battery(self, msg: Any) -> None:
+        if 0.0 <= msg.percentage <= 1.0:
+            self.soc = float(msg.percentage)
+
+    def on_motor(self, msg: Any) -> None:
+        speed = float(msg.vehicle_speed_mps)
+        if not math.isfinite(speed):
+            return
+        speed = max(speed, 0.0)
+        self.frames += 1
+        t = stamp_to_s(msg.header.stamp)
+        if self._last is not None:
+            t_prev, v_prev = self._last
+            if 0.0 < t - t_prev <= MAX_GAP_S:
+                self.distance += 0.5 * (speed + v_prev) * (t - t_prev)
+            elif t < t_prev:  # the clock jumped back (a new replay): a new time line, advise at once
+                self._last_pub = -math.inf
+        self._last = (t, speed)
+        if self.advisor is not None and t >= self._last_pub + 1.0 / self.rate - 1e-6:
+            self._last_pub = t
+            self.publish(t, speed)
+
+    def publish(self, t: float, speed: float) -> None:
+        a = self.advisor.advise(speed, self.distance, self.soc, now_s=t)
+        self.last_reason = a.reason or self.last_reason
+        msg = self.Advice()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_s(t)
+        msg.header.frame_id = "base_link"
+        msg.mode = self.advisor.mode
+        msg.distance_m = self.distance
+        msg.reference_speed_mps = a.reference_speed_mps
+        msg.advised_speed_mps = a.advised_speed_mps
+        msg.advised_accel_mps2 = a.advised_accel_mps2
+        msg.horizon_dt_s = a.horizon_dt_s
+        msg.horizon_speed_mps = [float(v) for v in a.horizon_speed_mps]
+        msg.expected_saving_wh = a.expected_saving_wh
+        msg.solve_ms = a.solve_ms
+        msg.fallback = a.fallback
+        self.pub.publish(msg)
+        self.published += 1
+
+    def publish_diagnostics(self) -> None:
+        now = self.get_clock().now().to_msg()
+        if self.advisor is None:
+            self.diag_pub.publish(diag.array(now, diag.status("mpc: advice", diag.WARN, self.no_route)))
+            return
+        st = self.advisor.stats
+        ms = np.asarray(st.solve_ms) if st.solve_ms else np.zeros(1)
+        values = {"advices": self.published, "failures": st.failures, "solve_ms_median": float(np.median(ms)),
+                  "solve_ms_p99": float(np.percentile(ms, 99)), "distance_m": self.distance}
+        level = diag.OK if not st.failures else diag.WARN
+        text = "advising" if not st.failures else f"{st.failures} failed solves (last: {self.last_reason})"
+        if not self.published:
+            level, text = diag.WARN, "route loaded, waiting for /biro/motor"
+        self.diag_pub.publish(diag.array(now, diag.status("mpc: advice", level, text, values)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(MpcNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""The mpc node under an rclpy executor: advice at >= 5 Hz of bus time on a route, none without one
+(and /diagnostics says why)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biro_core.rostime import split_s
+
+pytestmark = pytest.mark.ros
+
+
+def _stamp(msg, t):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = split_s(t)
+
+
+def _drive(ros_context, spin_until, params, seconds: float):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from biro_interfaces.msg import Advice, MotorState
+    from biro_mpc.node import MpcNode
+
+    node = MpcNode(context=ros_context, parameter_overrides=params)
+    feeder = Node("feeder", context=ros_context)
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    pub = feeder.create_publisher(MotorState, "/biro/motor", qos)
+    got, diags = [], []
+    feeder.create_subscription(Advice, "/biro/advice", got.append, 10)
+    feeder.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(feeder)
+    try:
+        spin_until(ex, lambda: pub.get_subscription_count() > 0, 10)
+        v = 0.0
+        for k in range(1, int(seconds / 0.02) + 1):  # 50 Hz motor frames of bus time
+            v = min(8.0, v + 0.02 * 0.8)
+            t = 0.02 * k
+            m = MotorState()
+            _stamp(m, t)
+            m.vehicle_speed_mps = v
+            pub.publish(m)
+            spin_until(ex, lambda k=k: node.frames >= k, 5)  # as fast as the node takes them
+        spin_until(ex, lambda: diags, 5)
+        spin_until(ex, lambda: len(got) >= node.published, 5)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        feeder.destroy_node()
+    return node, got, diags
+
+
+def test_advice_at_5_hz_of_bus_time_on_a_route(ros_context, spin_until, tmp_path, route_text):
+    from rclpy.parameter import Parameter
+
+    route = tmp_path / "route.csv"
+    route.write_text(route_text, encoding="utf-8")
+    params = [Parameter("route", value=str(route)), Parameter("horizon_s", value=6.0),
+              Parameter("budget_ms", value=2000.0)]
+    node, got, diags = _drive(ros_context, spin_until, params, seconds=12.0)
+    stamps = np.array([a.header.stamp.sec + 1e-9 * a.header.stamp.nanosec for a in got])
+    assert len(got) >= 5 * 12 - 2 and np.all(np.diff(stamps) <= 0.2 + 0.021)
+    assert all(a.mode == "eco" and len(a.horizon_speed_mps) >= 2 for a in got)
+    assert got[-1].distance_m == pytest.approx(node.distance, abs=2.0) and node.distance > 40.0
+    status = diags[-1].status[0]
+    assert status.name == "mpc: advice"
+    assert {kv.key for kv in status.values} >= {"solve_ms_median", "solve_ms_p99", "failures"}
+
+
+def test_no_route_no_advice_and_diagnostics_say_why(ros_context, spin_until):
+    node, got, diags = _drive(ros_context, spin_until, [], seconds=1.0)
+    assert not got and node.published == 0
+    assert "no route" in diags[-1].status[0].message
