@@ -20,6 +20,7 @@ import numpy as np
 
 from biro_bringup.bagio import header_stamp_ns, typestore
 from biro_core.errors import BiroInputError, printable
+from biro_core.numerics import hold_last
 from biro_core.readers import RideReader
 from biro_core.rostime import NS_PER_S
 from biro_core.signs import from_battery_state_current
@@ -128,17 +129,6 @@ def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], 
     return series, {"rental": rental, "undecodable": dict(bad), "bag": bag}
 
 
-def _hold(t_src: np.ndarray, v_src: np.ndarray, t_out: np.ndarray, max_age_ns: float) -> np.ndarray:
-    """Last value at or before each t_out, NaN when none or older than max_age_ns."""
-    idx = np.searchsorted(t_src, t_out, side="right") - 1
-    out = np.full(t_out.shape, np.nan)
-    ok = idx >= 0
-    out[ok] = v_src[idx[ok]]
-    age = np.where(ok, t_out - t_src[np.maximum(idx, 0)], np.inf)
-    out[age > max_age_ns] = np.nan
-    return out
-
-
 def bag_to_telemetry(bag: str | Path) -> Telemetry:
     """A project bag as biro_core.telemetry.Telemetry (rows checked like any CSV)."""
     series, facts = read_bag_series(bag)
@@ -154,7 +144,7 @@ def bag_to_telemetry(bag: str | Path) -> Telemetry:
         s = series[topic]
         age = MAX_AGE_S[topic] * NS_PER_S
         for col in extract:
-            cols[col] = s[col].astype(np.float64) if topic == base_topic else _hold(s["t"], s[col], t, age)
+            cols[col] = s[col].astype(np.float64) if topic == base_topic else hold_last(s["t"], s[col], t, age)
     # Start where speed and battery are both known (the streams start a few ms apart).
     have = ~np.isnan(cols["battery_voltage_v"])
     if "speed_mps" not in cols:

@@ -20,6 +20,7 @@ from biro_can_bridge.logs import LOG_SUFFIXES, LogFrames, LogIssue, log_kind
 from biro_can_bridge.receiver import Receiver
 from biro_can_bridge.timeouts import default_timeouts
 from biro_core.errors import BiroInputError
+from biro_core.numerics import hold_last
 from biro_core.readers import RideReader
 from biro_core.telemetry import RowIssue, Telemetry, telemetry_from_columns
 
@@ -50,19 +51,6 @@ _COLUMNS: dict[str, tuple[tuple[str, ...], str]] = {
     "inverter_temp_right_c": (("InverterTempR",), "one"),
 }
 _REQUIRED = ("t_s", "speed_mps", "battery_voltage_v", "battery_current_a")
-
-
-def _hold(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray, window: float, timeout: float) -> np.ndarray:
-    """Sample-and-hold: the latest value stamped before grid + window, NaN when older than timeout."""
-    if ts.size == 0:
-        return np.full(grid.shape, np.nan)
-    idx = np.searchsorted(ts, grid + window, side="right") - 1
-    out = np.full(grid.shape, np.nan)
-    ok = idx >= 0
-    out[ok] = vs[idx[ok]]
-    age = np.where(ok, grid - ts[np.maximum(idx, 0)], np.inf)
-    out[age > timeout] = np.nan
-    return out
 
 
 def telemetry_from_frames(
@@ -121,7 +109,7 @@ def telemetry_from_frames(
         vals = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(sigs))
         for j, sig in enumerate(sigs):
             series[sig.name] = vals[:, j]
-            held[sig.name] = _hold(ts_arr, vals[:, j], grid, window, timeouts.get(msg_name, math.inf))
+            held[sig.name] = hold_last(ts_arr, vals[:, j], grid, timeouts.get(msg_name, math.inf), lookahead=window)
     cols: dict[str, np.ndarray] = {"t_s": grid - grid[0]}
     for col, (sigs, how) in _COLUMNS.items():
         arrs = [held[s] for s in sigs]

@@ -76,3 +76,24 @@ def smooth_derivative(
     yr = np.interp(tr, t, y)
     ys_r, dy_r = smooth_derivative(tr, yr, window_s, order)
     return np.interp(t, tr, ys_r), np.interp(t, tr, dy_r)
+
+
+def hold_last(t_src: np.ndarray, v_src: np.ndarray, t_out: np.ndarray, max_age: float,
+              lookahead: float = 0.0) -> np.ndarray:
+    """Sample-and-hold onto `t_out`: the latest value stamped at or before t_out + `lookahead`, NaN
+    where there is none or it is older than `max_age` (same time unit throughout).
+
+    Why one function: a decoded CAN log and a recorded bag are both a set of irregular streams put on
+    one time grid, and they must hold a stale signal for the same time and drop it the same way.
+    `lookahead` lets a frame stamped a little after a grid point (the same bus cycle) count for it.
+    """
+    t_out = np.asarray(t_out)
+    out = np.full(t_out.shape, np.nan)
+    if np.size(t_src) == 0:
+        return out
+    idx = np.searchsorted(t_src, t_out + lookahead, side="right") - 1
+    ok = idx >= 0
+    out[ok] = v_src[idx[ok]]
+    age = np.where(ok, t_out - t_src[np.maximum(idx, 0)], np.inf)
+    out[age > max_age] = np.nan
+    return out

@@ -82,27 +82,6 @@ class FusionConfig:
     track_margin_m: float = 25.0  # GNSS fix farther than wheel distance + this from the last: a jump
 
 
-@dataclass
-class ElevationResult:
-    """Per-sample fused profile; arrays align with the ride's rows.
-
-    `slope` is rise over run along travel (positive uphill); `slope_std`, `altitude_std_m` are 1σ.
-    `sources` names the sources that contributed; `warnings` says what was lost and where.
-    `measurements` holds each source's altitude per row (NaN where absent or refused) for plots.
-    """
-
-    distance_m: np.ndarray
-    altitude_m: np.ndarray
-    altitude_std_m: np.ndarray
-    slope: np.ndarray
-    slope_std: np.ndarray
-    sources: list[str]
-    warnings: list[str]
-    baro_offset_m: np.ndarray | None = None
-    measurements: dict[str, np.ndarray] = field(default_factory=dict)
-    source_mask: np.ndarray | None = None  # bitmask per row of the sources accepted there
-
-
 def rise_over_run(sine: np.ndarray | float) -> np.ndarray | float:
     """tan α from sin α (state σ = dh/ds along the road)."""
     s = np.clip(sine, -0.6, 0.6)
