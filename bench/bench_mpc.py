@@ -175,13 +175,95 @@ def eco(args: argparse.Namespace) -> None:
             print(f"     {key:<16} {eco_k:>8.2f} | {best_k:>8.2f}")
 
 
+def _spin(executor, stop) -> None:
+    while not stop.is_set():
+        executor.spin_once(timeout_sec=0.05)
+
+
+def node(args: argparse.Namespace) -> None:
+    """The mpc node in-process on the paper route's route file, fed the PID's ride as /biro/motor at 50 Hz of
+    bus time, at 10x and at 1x: advice rate in bus time, solve time p99, the process CPU at 1x."""
+    import os
+    import threading
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    from biro_core.rostime import split_s
+    from biro_core.routefile import RouteFile, write_route
+    from biro_core.simulate import simulate
+    from biro_interfaces.msg import Advice, MotorState
+    from biro_mpc.node import MpcNode
+
+    cycle = load_cycle("paper-route")
+    sim = simulate(Model("biro"), cycle, dt=0.02)
+    d = np.arange(0.0, cycle.route.length_m, 10.0)
+    stops = np.zeros(d.size)
+    for i in np.flatnonzero(np.diff((sim.speed < 0.05).astype(int)) == 1):
+        stops[np.argmin(np.abs(d - sim.distance[i]))] = 1.0
+    columns = {"distance_m": d, "elevation_m": np.asarray(cycle.route.at(d)[0], dtype=float),
+               "speed_limit_mps": np.full(d.size, 29.0 / 3.6), "stop": stops}
+    with tempfile.TemporaryDirectory(prefix="bench-mpc-node-") as tmp:
+        path = Path(tmp) / "paper.route.csv"
+        write_route(path, RouteFile(columns=columns, meta={"vehicle": "biro", "soc_pct": "80"}))
+        for speedup, seconds in ((10.0, 60.0), (1.0, args.node_seconds)):
+            ctx = Context()
+            rclpy.init(args=[], context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+            node = MpcNode(context=ctx, parameter_overrides=[Parameter("route", value=str(path))])
+            feeder = Node("feeder", context=ctx)
+            qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+            pub = feeder.create_publisher(MotorState, "/biro/motor", qos)
+            got: list = []
+            feeder.create_subscription(Advice, "/biro/advice", got.append, 50)
+            ex = SingleThreadedExecutor(context=ctx)
+            ex.add_node(node)
+            ex.add_node(feeder)
+            stop = threading.Event()
+            spinner = threading.Thread(target=_spin, args=(ex, stop))
+            spinner.start()
+            n = int(seconds * speedup / 0.02)
+            cpu0, wall0 = time.process_time(), time.perf_counter()
+            for k in range(min(n, sim.t_s.size)):
+                m = MotorState()
+                m.header.stamp.sec, m.header.stamp.nanosec = split_s(float(sim.t_s[k]))
+                m.vehicle_speed_mps = float(sim.speed[k])
+                pub.publish(m)
+                lag = wall0 + (k + 1) * 0.02 / speedup - time.perf_counter()
+                if lag > 0:
+                    time.sleep(lag)
+            time.sleep(0.5)
+            cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+            stop.set()
+            spinner.join()
+            ms = np.asarray(node.advisor.stats.solve_ms)
+            bus = float(sim.t_s[min(n, sim.t_s.size) - 1])
+            print(f"== node at {speedup:g}x: {bus:.0f} s of bus time in {wall:.0f} s, {len(got)} advices, "
+                  f"{node.advisor.stats.failures} failed ==")
+            line(f"advice rate at {speedup:g}x (bus time)", len(got) / bus, "Hz", 5.0, "goal ≥ 5 Hz")
+            line(f"solve p99 at {speedup:g}x", float(np.percentile(ms, 99)), "ms", 200.0, "the 0.2 s step")
+            if speedup == 1.0:
+                line("process CPU at 1x (node + feeder)", 100.0 * cpu / wall, "%", 10.0, "goal ≤ 10 % of a core")
+            ex.shutdown()
+            node.destroy_node()
+            feeder.destroy_node()
+            ctx.try_shutdown()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the first 120 s (tracking) / 200 s (eco) only")
     parser.add_argument("--gekko-python", help="a Python with gekko installed (its own venv)")
     parser.add_argument("--gekko-samples", type=int, default=40, help="closed-loop states GEKKO solves per horizon")
     parser.add_argument("--no-ipopt", action="store_true")
-    parser.add_argument("--skip", choices=("tracking", "eco"), action="append", default=[])
+    parser.add_argument("--skip", choices=("tracking", "eco", "node"), action="append", default=[])
+    parser.add_argument("--node-seconds", type=float, default=30.0, help="bus (= wall) seconds of the 1x run")
     parser.add_argument("--eco-cycles", nargs="+", default=["paper-route", "wltc1"])
     parser.add_argument("--eco-horizon", type=float, default=10.0)
     args = parser.parse_args()
@@ -189,6 +271,8 @@ def main() -> int:
         tracking(args)
     if "eco" not in args.skip:
         eco(args)
+    if "node" not in args.skip:
+        node(args)
     return 0
 
 

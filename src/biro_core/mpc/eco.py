@@ -29,6 +29,8 @@ from biro_core.mpc.reference import Reference
 
 ACCEL_MARGIN = 0.98  # of the model's full-drive acceleration, for the reach of the plan
 DECEL_REACH = 5.0  # m/s², how fast it can come down to a band it is above
+LAM_BRACKET = 60.0  # J/m around the last multiplier
+DIST_TOL_M = 0.02  # the distance is kept to this (the stops' 1 m needs far less)
 
 
 @dataclass
@@ -53,10 +55,11 @@ def reachable_band(lo: np.ndarray, hi: np.ndarray, v0: float, t: np.ndarray, up:
 
 
 def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slope: np.ndarray, dt: float,
-                distance_m: float, soc: float, bias_n: float = 0.0, settings: EcoSettings | None = None
-                ) -> tuple[np.ndarray, float]:
+                distance_m: float, soc: float, bias_n: float = 0.0, settings: EcoSettings | None = None,
+                lam0: float | None = None) -> tuple[np.ndarray, float]:
     """The least-energy speeds v[0..K] (v[0] = v0) within [lo[k], hi[k]] (k = 1..K) covering `distance_m`
-    (as close as the band allows); slope[k] at the K steps. Returns (speeds, λ)."""
+    (as close as the band allows); slope[k] at the K steps; `lam0` a multiplier to start from. Returns
+    (speeds, λ)."""
     cfg = settings or EcoSettings()
     k_n = lo.size
     grid = np.linspace(0.0, 1.0, cfg.grid)
@@ -67,7 +70,7 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
     power = phys.cell_power_np(vc, accel + bias_n / m, slope[:, None, None], soc)
     force = m * accel + bias_n + phys.resist_np(vc, slope[:, None, None])
     lim = phys.limits
-    avail = np.vectorize(lim.drive_force_available)(nodes[:-1])[:, :, None]
+    avail = phys.drive_force_np(nodes[:-1])[:, :, None]
     bad = (force > avail + 1e-6) | (force < -lim.max_brake_force_n)
     cost = np.where(bad, np.inf, (power + cfg.accel_weight * accel**2) * dt)
     step = 0.5 * dt * (vc + vn)
@@ -90,12 +93,20 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
         return speeds, float(np.sum(0.5 * dt * (speeds[1:] + speeds[:-1])))
 
     lo_l, hi_l = cfg.lam_range
+    if lam0 is not None:  # warm start: a bracket around the last step's multiplier, widened if it misses
+        lo_l, hi_l = max(lo_l, lam0 - LAM_BRACKET), min(hi_l, lam0 + LAM_BRACKET)
+        if path(lo_l)[1] > distance_m:
+            lo_l, hi_l = cfg.lam_range[0], lo_l
+        elif path(hi_l)[1] < distance_m:
+            lo_l, hi_l = hi_l, cfg.lam_range[1]
     best = None
     for _ in range(cfg.bisections):
         lam = 0.5 * (lo_l + hi_l)
         speeds, dist = path(lam)
         if best is None or abs(dist - distance_m) < abs(best[1] - distance_m):
             best = (speeds, dist, lam)
+        if abs(dist - distance_m) <= DIST_TOL_M:
+            break
         if dist < distance_m:
             lo_l = lam
         else:
@@ -114,9 +125,9 @@ class EcoMpc:
         self.n = max(2, int(round(horizon_s / dt)))
         self.settings = settings or EcoSettings()
         self.soc = soc
-        lim = physics.limits
-        self._v_tab = np.linspace(0.0, lim.top_speed_mps, 126)
-        self._push_tab = np.array([lim.drive_force_available(float(v)) for v in self._v_tab])
+        self._lam: float | None = None
+        self._v_tab = np.linspace(0.0, physics.limits.top_speed_mps, 126)
+        self._push_tab = physics.drive_force_np(self._v_tab)
 
     def solve(self, v0: float, d0: float, t0: float, bias_n: float, f_prev: float) -> Plan:
         dt, ref = self.dt, self.ref
@@ -133,11 +144,13 @@ class EcoMpc:
         d_ref = ref.distance(np.concatenate([[t0], tk[:-1]]))
         slope = ref.slope(d0 + d_ref - d_ref[0])
         try:
-            speeds, _lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n, self.settings)
+            speeds, self._lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n,
+                                            self.settings, self._lam)
         except SolveFailure:  # the car cannot get back into the band in time (at its power limit, say):
             # plan the best it can from anywhere below the band, as close to the distance as it gets
             lo = np.maximum(0.0, v0 - DECEL_REACH * (tk - t0))
-            speeds, _lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n, self.settings)
+            speeds, self._lam = plan_speeds(self.phys, v0, lo, hi, slope, dt, target, self.soc, bias_n,
+                                            self.settings)
         accel = np.diff(speeds) / dt
         force = self.phys.eff_mass * accel + bias_n + self.phys.resist_np(speeds[:-1], slope)
         return Plan(t0, dt, force, speeds)

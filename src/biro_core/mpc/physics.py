@@ -83,6 +83,14 @@ class MpcPhysics:
         jac = ca.Function("dwda", [v, s], [ca.jacobian(wheel, a)])
         self.eff_mass = float(jac(1.0, 0.0))  # J·m (moving, level road)
         self._mapped: dict[int, Any] = {}
+        # the profile's drive force over speed, tabulated once (2 mm/s steps: < 0.01 N from the function)
+        lim = self.limits
+        self._v_tab = np.linspace(0.0, lim.top_speed_mps, int(lim.top_speed_mps / 0.002) + 1)
+        self._f_tab = np.array([lim.drive_force_available(float(x)) for x in self._v_tab])
+
+    def drive_force_np(self, v: np.ndarray) -> np.ndarray:
+        """`DriveLimits.drive_force_available` on arrays (tabulated; 0 above top speed)."""
+        return np.interp(v, self._v_tab, self._f_tab, right=0.0)
 
     def cell_power_np(self, v: np.ndarray, a: np.ndarray, slope: np.ndarray, soc: float) -> np.ndarray:
         """`cell_power` on numpy arrays (any common shape) through the same `Model.point` (NUMPY ops):

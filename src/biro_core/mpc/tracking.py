@@ -47,10 +47,6 @@ class TrackingMpc:
         self._wf = self.w.force_change / self.mass**2
         self._dtd = self._wf * (dmat.T @ dmat)
         self._tril = np.tril(np.ones((n, n), dtype=bool))
-        # the profile's drive force over speed, tabulated once (2 mm/s steps: < 0.01 N from the function)
-        lim = physics.limits
-        self._v_tab = np.linspace(0.0, lim.top_speed_mps, int(lim.top_speed_mps / 0.002) + 1)
-        self._f_tab = np.array([lim.drive_force_available(float(v)) for v in self._v_tab])
         self._last: Plan | None = None
         self._active: np.ndarray | None = None
 
@@ -90,7 +86,7 @@ class TrackingMpc:
         grad = q * (gamma.T @ err)
         grad[0] -= self._wf * f_prev  # (F[0] − F_prev)² term
         lim = self.phys.limits
-        ub = np.interp(vbar, self._v_tab, self._f_tab)
+        ub = self.phys.drive_force_np(vbar)
         lb = np.full(n, -lim.max_brake_force_n)
         try:
             force, self._active = solve_box_qp(hess, grad, lb, ub, self._shift_active())
