@@ -156,6 +156,7 @@ def main() -> int:
     rows: dict[str, dict[str, float]] = {}
     inside: dict[str, list[bool]] = {}
     range_err: list[tuple[float, float]] = []
+    alphas: list[float] = []
     fam_err: dict[str, list[float]] = {f: [] for f in families}
     fam_seg: dict[str, tuple[list, list]] = {f: ([], []) for f in families}
     for i, test in enumerate(trips):
@@ -171,19 +172,19 @@ def main() -> int:
             if fam != main_family:
                 continue
             row["hybrid before the ride"] = fam_err[fam][-1]
+            physics = pred.nominal_rest(plan, 0.0, 0.0, np.zeros(3))  # the physics part alone, before the stack
+            row["hybrid before the ride, physics part alone"] = (physics - test.energy) / test.energy * 100.0
+            alphas.append(pred.alpha)
             inside.setdefault("before", []).append(plan.before.p05_j <= test.energy <= plan.before.p95_j)
             for f in CHECKPOINTS:
                 est = refine(pred, plan, test.cut(f, model))
                 key = f"hybrid at {f * 100:.0f} %"
                 row[key] = (est.energy_j - test.energy) / test.energy * 100.0
                 inside.setdefault(key, []).append(est.p05_j <= test.energy <= est.p95_j)
-                # remaining range: predicted against what the energy actually left would give at the rest's
-                # true consumption (the usable energy left / the measured consumption of the rest)
-                used, dist = test.used_at(f)
-                rest_km = max(test.km - dist / 1000.0, 0.1)
-                true_rest_per_km = (test.energy - used) / rest_km
-                if est.range_km is not None and true_rest_per_km > 0:
-                    true_range = max(0.0, plan.usable_j - used) / true_rest_per_km
+                # remaining range: predicted against the energy left at the ride's measured mean consumption
+                used, _dist = test.used_at(f)
+                if est.range_km is not None:
+                    true_range = max(0.0, plan.usable_j - used) / (test.energy / test.km)
                     range_err.append((f, (est.range_km - true_range) / true_range * 100.0))
         rows[test.name] = row
         print(f"{test.name}: {test.km:5.1f} km, {test.energy / 3600:6.0f} Wh, "
@@ -199,6 +200,8 @@ def main() -> int:
         med, p90 = stats([rows[t][n] for t in rows])
         ref = ISSUE.get(n)
         print(f"| {n} | {med:.1f} | {p90:.1f} | {'' if ref is None else f'{ref[0]} / {ref[1]}'} |")
+    print(f"\n(weight of the physics hybrid against the per-km baseline, held out: median {np.median(alphas):.2f},"
+          f" range {min(alphas):.2f}-{max(alphas):.2f})")
     print("\n## Calibration: share of trips with the measured energy in [p05, p95] (goal 85-95 %)\n")
     print("| checkpoint | share |")
     print("|---|---|")
@@ -216,7 +219,7 @@ def main() -> int:
         med, p90 = stats(fam_err[fam])
         print(f"| {fam} | {lc:.3f} | {re:.3f} | {med:.1f} / {p90:.1f} |")
     print("(paper Table 3, speed, 80/20 split of one route: KNN LC 0.935 RE 0.134, XGBoost 0.948 / 0.148)")
-    print("\n## Remaining range error against the share driven (predicted vs at the rest's true consumption)\n")
+    print("\n## Remaining range error against the share driven (predicted vs at the ride's measured consumption)\n")
     print("| share driven | median |error| % | p90 % |")
     print("|---|---|---|")
     for f in CHECKPOINTS:

@@ -106,10 +106,8 @@ class OnlineRefiner:
         excess = max(0.0, float(j @ (self.kf.P - self.p0) @ j))
         var = (self.predictor.rest_sigma(fraction) * whole) ** 2 + excess + var_dev
         sd = math.sqrt(max(var, 0.0))
-        length = self.plan.route.length_m
-        left_m = max(length - d_now, 1.0)
-        per_m = rest / left_m if rest > 0 and length - d_now > 50.0 else total / length
-        rng = None if self.plan.usable_j is None else max(0.0, self.plan.usable_j - used_j) / per_m / 1000.0
+        # range at this ride's predicted mean consumption (the rest's own would swing with each hill and stop)
+        rng = range_km(self.plan.usable_j, total, self.plan.route.length_m, used_j)
         return Estimate(total, max(used_j, total - Z90 * sd), total + Z90 * sd, rng, fraction=fraction, t_s=t_now)
 
 
