@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
           f"{result['distance_m']:.0f} m (reference {result['reference_distance_m']:.0f} m), "
           f"band violations {result['band_violation_s']:.1f} s, stops within {result['max_stop_error_m']:.2f} m")
     print(f"PID: battery {pid['battery_energy_wh']:.1f} Wh, speed RMSE {pid['speed_rmse_kmh']:.2f} km/h, "
-          f"{pid['distance_m']:.0f} m; the MPC uses {-result['saving_vs_pid_pct']:+.1f} % of the PID's energy"
+          f"{pid['distance_m']:.0f} m; the MPC saves {result['saving_vs_pid_pct']:.1f} % of the PID's energy"
           if result["saving_vs_pid_pct"] is not None else "")
     for note in cycle.notes:
         print(f"note: {note}")
