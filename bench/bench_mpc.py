@@ -221,7 +221,7 @@ def node(args: argparse.Namespace) -> None:
             qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
             pub = feeder.create_publisher(MotorState, "/biro/motor", qos)
             got: list = []
-            feeder.create_subscription(Advice, "/biro/advice", got.append, 50)
+            feeder.create_subscription(Advice, "/biro/advice", got.append, qos)
             ex = SingleThreadedExecutor(context=ctx)
             ex.add_node(node)
             ex.add_node(feeder)
@@ -250,6 +250,8 @@ def node(args: argparse.Namespace) -> None:
             line(f"solve p99 at {speedup:g}x", float(np.percentile(ms, 99)), "ms", 200.0, "the 0.2 s step")
             if speedup == 1.0:
                 line("process CPU at 1x (node + feeder)", 100.0 * cpu / wall, "%", 10.0, "goal ≤ 10 % of a core")
+                line("the controller's solves (wall) at 1x", 0.1 * float(np.sum(ms)) / wall, "%", 10.0,
+                     "goal ≤ 10 % of a core")
             ex.shutdown()
             node.destroy_node()
             feeder.destroy_node()

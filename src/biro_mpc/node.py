@@ -74,7 +74,8 @@ class MpcNode(Node):
         from biro_interfaces.msg import Advice, MotorState
 
         self.Advice = Advice
-        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        # deep queue: a 10x replay on a busy machine delivers bursts; a dropped frame is a lost advice instant
+        qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(MotorState, "/biro/motor", self.on_motor, qos)
         self.create_subscription(BatteryState, "/biro/battery", self.on_battery, qos)
         self.pub = self.create_publisher(Advice, "/biro/advice", 10)
