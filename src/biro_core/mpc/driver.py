@@ -22,6 +22,7 @@ from biro_core.mpc.plan import Plan, SolveFailure
 from biro_core.mpc.reference import Reference
 
 HOLD_BRAKE = 0.3  # brake pedal that holds a standing car (as the PID)
+FINAL_BRAKE_MPS = 0.3  # below this speed, with a stop ahead, the brake pedal goes down fully
 
 
 class Controller(Protocol):
@@ -82,8 +83,11 @@ class MpcDriver:
             self._control(k * dt, speed)
         force = self._force
         lim = self.phys.limits
-        if speed <= self.phys.standstill and self.ref.standing(k * dt + self.ctl.dt):
-            force = -HOLD_BRAKE * lim.max_brake_force_n  # a stop: hold the car, as a driver does
+        if self.ref.standing(k * dt + self.ctl.dt):  # a stop
+            if speed <= self.phys.standstill:
+                force = -HOLD_BRAKE * lim.max_brake_force_n  # hold the car, as a driver does
+            elif speed <= FINAL_BRAKE_MPS:  # the last centimetres firmly, so the car comes to rest rather
+                force = -lim.max_brake_force_n  # than roll on below the standstill speed, held but not still
         force = float(np.clip(force, -lim.max_brake_force_n, lim.drive_force_available(speed)))
         if force >= 0.0:
             avail = lim.drive_force_available(speed)
