@@ -239,7 +239,12 @@ def soc_cost(trips: list[Trip], usable_j: float) -> None:
     """What an energy from the SoC drop (no V·I logged, as in the Twizy trips) costs, measured on the i3 trips,
     which log both: ΔSoC × capacity against ∫V·I dt, with the nominal pack energy and with the capacity that
     fits the other trips best (leave-one-out)."""
-    d_soc = np.array([(float(t.tel.column("soc_pct")[0]) - float(t.tel.column("soc_pct")[-1])) / 100.0 for t in trips])
+    def drop(t: Trip) -> float:
+        soc = t.tel.column("soc_pct")
+        soc = soc[np.isfinite(soc)]
+        return float(soc[0] - soc[-1]) / 100.0
+
+    d_soc = np.array([drop(t) for t in trips])
     e = np.array([t.energy for t in trips])
     nominal = (d_soc * usable_j - e) / e * 100.0
     loo = []

@@ -288,8 +288,10 @@ class Predictor:
             ea, eb = np.array(err_a), np.array(err_b)
             diff = ea - eb
             w = np.clip(-np.sum(eb * diff, axis=0) / np.maximum(np.sum(diff**2, axis=0), 1e-12), 0.0, 1.0)
-            late = REST_FRACTIONS >= 0.5
-            w[late] = np.maximum.accumulate(w[late])  # what was used counts more later on
+            # never below the share driven: these weights are learned on the plan alone, without the online
+            # filter that corrects the rest (leave-one-trip-out on the i3: w = 1 gave 1.7 / 6.4 % at 90 %, the
+            # plain least-squares w 3.7 / 9.7 %)
+            w = np.maximum(w, REST_FRACTIONS)
             blended = eb + w * diff
             rms = np.sqrt(np.sum(blended**2, axis=0) / (n - 1)) * widen
             # a few rides make the spread at each fraction noisy: the envelope from the end (more left to drive
