@@ -48,7 +48,8 @@ class Reference:
         return np.interp(t, self.t, self.v)  # beyond the end: its last speed (a stop, or a cut cycle)
 
     def distance(self, t: np.ndarray | float) -> np.ndarray:
-        return np.interp(t, self.t, self.d)
+        """Distance covered by t; beyond the end at the last speed (as `speed`), so a cut cycle goes on."""
+        return np.interp(t, self.t, self.d) + self.v[-1] * np.maximum(np.asarray(t, dtype=float) - self.t_end, 0.0)
 
     def slope(self, d: np.ndarray | float) -> np.ndarray:
         """Rise over run at travelled distance d (0 without a route)."""
