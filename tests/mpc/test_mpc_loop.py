@@ -113,3 +113,15 @@ def test_an_overrun_counts_as_a_failure(cycle, plant):
     out = summary(run)
     assert out["failed_steps"] == out["steps"]
     assert "budget" in out["failure_reasons"][0]
+
+
+def test_a_cycle_that_ends_in_motion_is_driven_to_its_end(plant):
+    """A recorded ride may stop recording at speed: the plan must not slow down for an end it cannot see
+    past (the reference goes on at its last speed), so both modes cover the cycle's distance."""
+    from biro_core.cycles import Cycle
+
+    cyc = Cycle("ends-moving", np.array([0.0, 10.0, 20.0]), np.array([0.0, 6.0, 6.0]))  # m/s
+    for mode in ("track", "eco"):
+        out = summary(run_loop(cyc, plant, LoopSettings(mode=mode, horizon_s=5.0, budget_s=2.0)))
+        assert abs(out["distance_m"] - out["reference_distance_m"]) <= 1.5, mode
+        assert out["band_violation_s"] <= 0.5, mode
