@@ -120,7 +120,7 @@ class HistoryRide:
     temp_c: float | None
     load_t: np.ndarray  # window mid-times (s since start)
     load_w: np.ndarray  # unseen power per window
-    residual_var_w2: float  # variance of RESIDUAL_WINDOW_S means of the unseen power about its trend
+    residual_var_w2: float  # variance of RESIDUAL_WINDOW_S means of the unseen power about the ride's mean
     used_at: np.ndarray  # measured energy (J) used by each of REST_FRACTIONS of the distance
 
 
@@ -133,12 +133,13 @@ def history_ride(tel: Telemetry, model: Model, prepared: PreparedRide | None = N
     power, _rl = physics_power(model, ride.inputs)
     unseen = ride.measured_power - power
     lt, lw = loads_mod.windows(t - t[0], unseen)
-    rt, rw = loads_mod.windows(t - t[0], unseen, RESIDUAL_WINDOW_S)
-    trend = np.interp(rt, lt, lw) if lt.size else np.zeros_like(rw)
+    # the filter's measurement noise: the spread of 15 s means about the ride's mean, so the unseen power's
+    # slow wander (minutes) counts as noise, not as a load to extrapolate over the rest of the ride
+    _rt, rw = loads_mod.windows(t - t[0], unseen, RESIDUAL_WINDOW_S)
     return HistoryRide(
         name=tel.source, route=route, seg_x=seg.features, seg_speed=speeds, measured_j=ride.measured_energy_j,
         duration_s=ride.duration_s, model_drive_j=float(np.sum(ride.weights * power)), temp_c=route.ambient_temp_c,
-        load_t=lt, load_w=lw, residual_var_w2=float(np.var(rw - trend)) if rw.size > 2 else 0.0,
+        load_t=lt, load_w=lw, residual_var_w2=float(np.var(rw)) if rw.size > 2 else 0.0,
         used_at=np.interp(REST_FRACTIONS * ride.distance[-1], ride.distance,
                           cumulative_trapezoid(ride.measured_power, ride.inputs.t_s)),
     )
