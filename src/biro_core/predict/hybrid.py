@@ -25,7 +25,7 @@ from biro_core.atmosphere import ZERO_C_K, air_density, pressure_at_altitude
 from biro_core.model import Model, RideInputs
 from biro_core.numerics import cumulative_trapezoid, smooth_derivative
 from biro_core.predict import loads as loads_mod
-from biro_core.predict.speed import SpeedModel, fallback_speeds, route_slope, segment_speeds, segments
+from biro_core.predict.speed import Segments, SpeedModel, fallback_speeds, route_slope, segment_speeds, segments
 from biro_core.ride import PreparedRide, prepare_ride
 from biro_core.routefile import RouteFile, route_from_ride
 from biro_core.telemetry import Telemetry
@@ -57,9 +57,10 @@ class Drive:
     slope: np.ndarray
 
 
-def plan_drive(route: RouteFile, seg_speed: np.ndarray, factor: float = 1.0, top_speed_mps: float = 60.0) -> Drive:
+def plan_drive(route: RouteFile, seg_speed: np.ndarray, factor: float = 1.0, top_speed_mps: float = 60.0,
+               seg: Segments | None = None) -> Drive:
     """A drive along the route at the segments' mean speeds (× factor), stopping at each stop line."""
-    seg = segments(route)
+    seg = segments(route) if seg is None else seg
     step = 5.0
     d = np.linspace(0.0, route.length_m, max(3, int(route.length_m / step) + 1))
     v = np.interp(d, seg.centers, np.clip(seg_speed * factor, 0.5, top_speed_mps))
@@ -352,21 +353,22 @@ class Predictor:
         return float(self.model.profile.vehicle.get("top_speed_mps", 60.0))
 
     # prediction -----------------------------------------------------------------------------------
-    def segment_speeds(self, route: RouteFile) -> np.ndarray:
-        seg = segments(route)
+    def segment_speeds(self, route: RouteFile, seg: Segments | None = None) -> np.ndarray:
+        seg = segments(route) if seg is None else seg
         if self.speed is None:
             return fallback_speeds(seg, self._top())
         return self.speed.predict(seg.features)
 
     def plan(self, route: RouteFile, soc_pct: float | None = None) -> Plan:
         """The prediction before the ride, and the tables the online refinement reads."""
-        v = self.segment_speeds(route)
+        seg = segments(route)
+        v = self.segment_speeds(route, seg)
         crew = route.crew_mass_kg
         grid = None
         cum_t, cum_d, cum_r = [], [], []
         base = None
         for s in SPEED_FACTORS:
-            drive = plan_drive(route, v, float(s), self._top())
+            drive = plan_drive(route, v, float(s), self._top(), seg)
             p, rl = physics_power(self.model, drive_inputs(drive, route, crew))
             if grid is None:
                 grid = np.linspace(0.0, route.length_m, max(3, int(route.length_m / 10.0) + 1))

@@ -57,14 +57,19 @@ def held_value(d: np.ndarray, d_rows: np.ndarray, values: np.ndarray) -> np.ndar
 
 
 def route_slope(route: RouteFile, d: np.ndarray) -> np.ndarray:
-    """Slope (rise/run, positive uphill) at d from the route's elevation; 0 without one."""
-    z = route.elevation()
-    if z is None:
-        return np.zeros_like(d)
-    du, first = np.unique(route.distance_m, return_index=True)
-    if du.size < 3:
-        return np.zeros_like(d)
-    return np.clip(np.interp(d, du, _smoothed_slope(du, z[first], SLOPE_WINDOW_M)), -0.3, 0.3)
+    """Slope (rise/run, positive uphill) at d from the route's elevation; 0 without one.
+
+    The smoothed profile is computed once per route (a plan asks for it a dozen times)."""
+    cached = getattr(route, "_slope_cache", None)
+    if cached is None:
+        z = route.elevation()
+        du, first = np.unique(route.distance_m, return_index=True)
+        if z is None or du.size < 3:
+            cached = (np.array([0.0, 1.0]), np.zeros(2))
+        else:
+            cached = (du, np.clip(_smoothed_slope(du, z[first], SLOPE_WINDOW_M), -0.3, 0.3))
+        route._slope_cache = cached  # type: ignore[attr-defined]
+    return np.interp(d, cached[0], cached[1])
 
 
 def start_hour(route: RouteFile) -> float | None:
