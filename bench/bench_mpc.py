@@ -252,6 +252,8 @@ def node(args: argparse.Namespace) -> None:
                 line("process CPU at 1x (node + feeder)", 100.0 * cpu / wall, "%", 10.0, "goal ≤ 10 % of a core")
                 line("the controller's solves (wall) at 1x", 0.1 * float(np.sum(ms)) / wall, "%", 10.0,
                      "goal ≤ 10 % of a core")
+                line("the controller's solves (CPU) at 1x", 100.0 * node.advisor.stats.cpu_s / wall, "%", 10.0,
+                     "goal ≤ 10 % of a core")
             ex.shutdown()
             node.destroy_node()
             feeder.destroy_node()

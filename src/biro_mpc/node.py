@@ -43,7 +43,8 @@ class MpcNode(Node):
         route = declare(self, "route", "", "route file (contract §8); '' = no route, no advice")
         mode = declare(self, "mode", "eco", "eco: least energy within the band; track: follow the route's speed",
                        choices=("eco", "track"))
-        horizon = declare(self, "horizon_s", 15.0, "prediction horizon, s", min_value=0.4, max_value=60.0)
+        horizon = declare(self, "horizon_s", 10.0, "prediction horizon, s (the cost grows with it)", min_value=0.4,
+                          max_value=60.0)
         dt = declare(self, "dt_s", 0.2, "control step of the plan, s", min_value=0.05, max_value=1.0)
         band = declare(self, "band_kmh", 3.0, "eco: allowed deviation from the route's speed, km/h",
                        min_value=0.1, max_value=30.0)

@@ -91,7 +91,8 @@ class Advice:
 class AdvisorStats:
     steps: int = 0
     failures: int = 0
-    solve_ms: list[float] = field(default_factory=list)
+    solve_ms: list[float] = field(default_factory=list)  # wall time of the last 600 advices
+    cpu_s: float = 0.0  # CPU time of all advices (of the thread that advises)
 
 
 class Advisor:
@@ -126,7 +127,7 @@ class Advisor:
         if soc is not None and np.isfinite(soc) and isinstance(self.ctl, EcoMpc):
             self.ctl.soc = float(soc)
         t0 = self.reference_time(distance_m)
-        start = time.perf_counter()
+        start, cpu0 = time.perf_counter(), time.thread_time()
         reason = ""
         try:
             plan = self.ctl.solve(max(speed_mps, 0.0), distance_m, t0, 0.0, self._force)
@@ -138,6 +139,7 @@ class Advisor:
             plan = None
         ms = 1000.0 * (time.perf_counter() - start)
         st = self.stats
+        st.cpu_s += time.thread_time() - cpu0
         st.steps += 1
         st.failures += plan is None
         st.solve_ms.append(ms)
