@@ -16,6 +16,8 @@ from biro_core.plots import bin_mean_trace, new_figure, png_bytes
 from biro_core.simulate import telemetry_columns
 from biro_core.telemetry import telemetry_from_columns, write_telemetry
 
+PLOT_HORIZONS_S = (5.0, 10.0, 15.0)  # paper Figs. 13-15
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cycle", required=True, help="paper-route | ece15 | nedc | eudc | wltc1 | wmtc | wmtc1 | "
@@ -35,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="OUT.json", help="write the figures (contract §7)")
     parser.add_argument("--csv", metavar="OUT.csv", help="write the MPC's ride as telemetry CSV, with "
                         "reference_speed_mps and advised_speed_mps")
-    parser.add_argument("--plot", metavar="OUT.png", help="traction power, energy and speed, PID against MPC")
+    parser.add_argument("--plot", metavar="OUT.png", help="traction power, energy and speed, PID against MPC, for "
+                        "the 5, 10 and 15 s horizons (paper Figs. 13-15; runs the loop for each)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,8 +54,11 @@ def run(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     if args.csv:
         write_csv(args.csv, loop)
-    if args.plot:
-        Path(args.plot).write_bytes(plot(loop))
+    if args.plot:  # paper Figs. 13-15: the same loop for the 5, 10 and 15 s horizons (and the one asked for)
+        loops = {h: loop if h == settings.horizon_s else run_loop(
+            cycle, plant, LoopSettings(args.mode, h, args.dt, args.band), plant_crew_mass_kg=args.plant_crew_mass)
+            for h in sorted({*PLOT_HORIZONS_S, settings.horizon_s})}
+        Path(args.plot).write_bytes(plot(list(loops.values())))
     pid = result["pid"]
     print(f"{cycle.name}, {args.mode}, horizon {args.horizon:g} s, dt {args.dt:g} s: {result['steps']} steps, "
           f"{result['failed_steps']} failed, step {result['step_ms']['median']:.2f} ms median / "
@@ -78,27 +84,31 @@ def write_csv(path: str, loop: LoopRun) -> None:
     write_telemetry(path, telemetry_from_columns(columns, meta))
 
 
-def plot(loop: LoopRun) -> bytes:
-    """Paper Figs. 13-15: speed, traction power and battery energy over time, PID against MPC."""
-    fig, (ax_v, ax_p, ax_e) = new_figure(11.0, 7.5, rows=3)
-    label = f"MPC ({loop.settings.mode}, {loop.settings.horizon_s:g} s)"
-    for sim, name, color in ((loop.pid, "PID", "#d9731a"), (loop.mpc, label, "#1f3b73")):
-        ev = sim.evaluation
-        traction = np.asarray(ev.point.wheel_force, dtype=float) * sim.speed
-        energy = np.concatenate([[0.0], np.cumsum(0.5 * (ev.battery_power[1:] + ev.battery_power[:-1])
-                                                  * np.diff(sim.t_s))]) / 3600.0
-        t, v, p = bin_mean_trace(sim.t_s, sim.speed * 3.6, traction / 1000.0)
-        ax_v.plot(t, v, color=color, lw=0.9, label=name)
-        ax_p.plot(t, p, color=color, lw=0.8, label=name)
-        ax_e.plot(sim.t_s, energy, color=color, lw=1.0, label=f"{name}: {energy[-1]:.1f} Wh")
-    t, ref = bin_mean_trace(loop.mpc.t_s, loop.mpc.target_speed * 3.6)
-    ax_v.plot(t, ref, color="#888888", lw=0.7, ls="--", label="cycle")
-    ax_v.set_ylabel("speed, km/h")
-    ax_p.set_ylabel("traction power, kW")
-    ax_e.set_ylabel("battery energy, Wh")
-    ax_e.set_xlabel("time, s")
-    for ax in (ax_v, ax_p, ax_e):
-        ax.legend(loc="upper left", fontsize=8)
-        ax.grid(alpha=0.3)
-    ax_v.set_title(f"{loop.cycle.name}: PID against MPC on the same car")
+def plot(loops: list[LoopRun]) -> bytes:
+    """Paper Figs. 13-15: speed, traction power and battery energy over time, PID against MPC, one column
+    per horizon."""
+    fig, axes = new_figure(5.0 * len(loops) + 1.0, 7.5, rows=3, cols=len(loops))
+    cols = len(loops)
+    for j, loop in enumerate(loops):
+        ax_v, ax_p, ax_e = axes[j], axes[cols + j], axes[2 * cols + j]
+        label = f"MPC ({loop.settings.mode})"
+        for sim, name, color in ((loop.pid, "PID", "#d9731a"), (loop.mpc, label, "#1f3b73")):
+            ev = sim.evaluation
+            traction = np.asarray(ev.point.wheel_force, dtype=float) * sim.speed
+            energy = np.concatenate([[0.0], np.cumsum(0.5 * (ev.battery_power[1:] + ev.battery_power[:-1])
+                                                      * np.diff(sim.t_s))]) / 3600.0
+            t, v, p = bin_mean_trace(sim.t_s, sim.speed * 3.6, traction / 1000.0)
+            ax_v.plot(t, v, color=color, lw=0.9, label=name)
+            ax_p.plot(t, p, color=color, lw=0.8, label=name)
+            ax_e.plot(sim.t_s, energy, color=color, lw=1.0, label=f"{name}: {energy[-1]:.1f} Wh")
+        t, ref = bin_mean_trace(loop.mpc.t_s, loop.mpc.target_speed * 3.6)
+        ax_v.plot(t, ref, color="#888888", lw=0.7, ls="--", label="cycle")
+        ax_v.set_title(f"{loop.cycle.name}, horizon {loop.settings.horizon_s:g} s")
+        ax_e.set_xlabel("time, s")
+        for ax in (ax_v, ax_p, ax_e):
+            ax.legend(loc="upper left", fontsize=7)
+            ax.grid(alpha=0.3)
+    axes[0].set_ylabel("speed, km/h")
+    axes[cols].set_ylabel("traction power, kW")
+    axes[2 * cols].set_ylabel("battery energy, Wh")
     return png_bytes(fig)
