@@ -75,3 +75,16 @@ def test_no_route_no_advice_and_diagnostics_say_why(ros_context, spin_until):
     node, got, diags = _drive(ros_context, spin_until, [], seconds=1.0)
     assert not got and node.published == 0
     assert "no route" in diags[-1].status[0].message
+
+
+def test_solves_over_budget_give_the_fallback_and_a_diagnostic(ros_context, spin_until, tmp_path, route_text):
+    from rclpy.parameter import Parameter
+
+    route = tmp_path / "route.csv"
+    route.write_text(route_text, encoding="utf-8")
+    params = [Parameter("route", value=str(route)), Parameter("budget_ms", value=1.0)]  # no eco solve is that fast
+    node, got, diags = _drive(ros_context, spin_until, params, seconds=2.0)
+    assert got and all(a.fallback for a in got)
+    assert node.advisor.stats.failures == len(got)
+    status = diags[-1].status[0]
+    assert status.level == bytes([1]) and "failed solves" in status.message and "budget" in status.message
