@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -36,6 +35,9 @@ sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT / "tests" / "realdata"))
 
 from i3_trips import SUMMER, WINTER  # noqa: E402  (one list of trips, tests and studies)
+
+sys.path.insert(0, str(ROOT / "bench"))
+from study_real_data import data_dir  # noqa: E402  (where the shared data are: one lookup for both studies)
 
 from biro_core.importers import import_ride  # noqa: E402
 from biro_core.model import Model  # noqa: E402
@@ -56,14 +58,6 @@ ISSUE = {  # the issue's table: 33 other i3 trips, the 27 shared ones as history
     "guess-o-meter after 50 %": (20.1, 37.5),
     "guess-o-meter after 75 %": (10.5, 21.1),
 }
-
-
-def data_dir() -> Path:
-    env = os.environ.get("BIRO_REAL_DATA")
-    base = Path(env) if env else ROOT.parent / "shared" / "data"
-    if not (base / "bmw_i3_tum").is_dir():
-        raise SystemExit(f"real data absent: set BIRO_REAL_DATA (looked in {base})")
-    return base / "bmw_i3_tum"
 
 
 def convert(work: Path) -> list[Path]:

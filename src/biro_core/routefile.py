@@ -38,6 +38,7 @@ from biro_core.telemetry import (
     _short,
     _to_float,
     open_text,
+    split_csv_head,
 )
 
 FORMAT_VERSION = "1"
@@ -146,47 +147,19 @@ def read_route(path: str | Path) -> RouteFile:
 def parse_route(text: str, source: str = "<route>") -> RouteFile:
     """Parse route text; `source` names it in messages."""
     where = printable(source, 200)
-    lines = text.splitlines()
-    meta: dict[str, str] = {}
-    header = -1
-    for i, line in enumerate(lines):
-        s = line.strip()
-        if not s:
-            continue
-        if s.startswith("#"):
-            key, sep, value = s[1:].strip().partition(":")
-            if sep:
-                meta[key.strip()] = value.strip()
-            continue
-        header = i
-        break
-    if header < 0:
-        raise BiroInputError(f"{where}: no header line (empty file or only comments)")
-    version = meta.get("biro-route")
-    if version is not None and version != FORMAT_VERSION:
-        raise BiroInputError(f"{where}: unsupported biro-route version {printable(version)!r} (this reads 1)")
-    names = [c.strip().strip('"').strip() for c in lines[header].split(",")]
-    if len(set(names)) != len(names) or "" in names:
-        raise BiroInputError(f"{where}, line {header + 1}: empty or repeated column name in the header")
-    if "distance_m" not in names:
-        raise BiroInputError(
-            f"{where}: missing required column distance_m (header on line {header + 1}: "
-            f"{printable(', '.join(names), 160)})"
-        )
+    head = split_csv_head(text, where, "biro-route", REQUIRED)
+    meta, names = head.meta, head.names
     issues: list[RowIssue] = []
     rows: list[list[str]] = []
     line_no: list[int] = []
-    for i in range(header + 1, len(lines)):
-        line = lines[i]
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
+    for line, ln in zip(head.data, head.line_no, strict=True):
         cells = line.split(",")
         if len(cells) != len(names):
-            issues.append(RowIssue(i + 1, "*", printable(_short(line)),
+            issues.append(RowIssue(ln, "*", printable(_short(line)),
                                    f"expected {len(names)} fields, found {len(cells)}"))
             continue
         rows.append([c.strip().strip('"') for c in cells])
-        line_no.append(i + 1)
+        line_no.append(ln)
     lines_arr = np.asarray(line_no, dtype=np.int64)
     bad = np.zeros(len(rows), dtype=bool)
     columns: dict[str, np.ndarray] = {}
@@ -222,15 +195,9 @@ def parse_route(text: str, source: str = "<route>") -> RouteFile:
             issues.append(RowIssue(int(lines_arr[good[k]]), "distance_m", _fmt_value(d[good[k]]),
                                    "distance goes backwards (the route's distance must not decrease)"))
         bad[good[~keep]] = True
-    keep_rows = ~bad
-    route = RouteFile(
-        columns={k: v[keep_rows] for k, v in columns.items()},
-        meta=meta,
-        issues=sorted(issues, key=lambda r: (r.line, r.column)),
-        source=source,
-    )
-    n = int(keep_rows.sum())
-    if n < 2:
+    issues.sort(key=lambda r: (r.line, r.column))  # in file order, as rides report them
+    route = RouteFile({k: v[~bad] for k, v in columns.items()}, meta, issues, source)
+    if int((~bad).sum()) < 2:
         detail = f"; first problem: {route.issues[0]}" if route.issues else ""
         raise BiroInputError(f"{where}: fewer than 2 usable route rows ({len(route.issues)} reported){detail}")
     if route.distance_m[0] != 0.0:

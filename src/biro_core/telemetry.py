@@ -252,8 +252,22 @@ def read_telemetry(path: str | Path) -> Telemetry:
     return tel
 
 
-def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
-    """Parse telemetry CSV text; `source` names it in messages."""
+@dataclass
+class CsvHead:
+    """A biro CSV's head: the '# key: value' metadata, the column names, and the data lines (with their
+    1-based line numbers; blank and '#' lines after the header skipped). Shared by the telemetry CSV and
+    the route file (biro_core.routefile), so both read metadata and headers the same way."""
+
+    meta: dict[str, str]
+    names: list[str]
+    header_line: int
+    data: list[str]
+    line_no: list[int]
+
+
+def split_csv_head(text: str, source: str, version_key: str, required: Sequence[str]) -> CsvHead:
+    """Split CSV text into metadata, header and data lines; refuse (one line) a missing header, another
+    format version than FORMAT_VERSION, an empty or repeated column name, a missing required column."""
     lines = text.splitlines()
     meta: dict[str, str] = {}
     header_idx = -1
@@ -272,11 +286,9 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
     if header_idx < 0:
         raise BiroInputError(f"{source}: no header line (empty file or only comments)")
 
-    version = meta.get("biro-telemetry")
+    version = meta.get(version_key)
     if version is not None and version != FORMAT_VERSION:
-        raise BiroInputError(f"{source}: unsupported biro-telemetry version {version!r} (this reads 1)")
-    if "crew_mass_kg" in meta:
-        _crew_mass(meta["crew_mass_kg"], source)
+        raise BiroInputError(f"{source}: unsupported {version_key} version {printable(version)!r} (this reads 1)")
 
     names = [c.strip().strip('"').strip() for c in lines[header_idx].split(",")]
     seen: set[str] = set()
@@ -284,18 +296,14 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
         if not name:
             raise BiroInputError(f"{source}, line {header_idx + 1}: empty column name in header")
         if name in seen:
-            raise BiroInputError(f"{source}, line {header_idx + 1}: column {name!r} appears twice")
+            raise BiroInputError(f"{source}, line {header_idx + 1}: column {printable(name)!r} appears twice")
         seen.add(name)
-    missing = [c for c in REQUIRED if c not in seen]
+    missing = [c for c in required if c not in seen]
     if missing:
         raise BiroInputError(
             f"{source}: missing required column(s) {', '.join(missing)} "
             f"(header on line {header_idx + 1}: {printable(', '.join(names), 160)})"
         )
-
-    # Data rows. Fast path: purely numeric text goes through numpy's C parser in one call;
-    # anything else (letters, ragged rows) takes the per-column path that pinpoints each cell.
-    issues: list[RowIssue] = []
     data: list[str] = []
     line_no: list[int] = []
     for i in range(header_idx + 1, len(lines)):
@@ -304,6 +312,19 @@ def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
             continue
         data.append(line)
         line_no.append(i + 1)
+    return CsvHead(meta, names, header_idx + 1, data, line_no)
+
+
+def parse_telemetry(text: str, source: str = "<text>") -> Telemetry:
+    """Parse telemetry CSV text; `source` names it in messages."""
+    head = split_csv_head(text, source, "biro-telemetry", REQUIRED)
+    meta, names, data, line_no = head.meta, head.names, head.data, head.line_no
+    if "crew_mass_kg" in meta:
+        _crew_mass(meta["crew_mass_kg"], source)
+
+    # Data rows. Fast path: purely numeric text goes through numpy's C parser in one call;
+    # anything else (letters, ragged rows) takes the per-column path that pinpoints each cell.
+    issues: list[RowIssue] = []
     columns, extra_text, extra_columns, lines_arr, bad = _parse_rows(data, line_no, names, issues)
 
     issues_v, bad_v = _validate(columns, lines_arr, already_bad=bad)
