@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from biro_core.errors import BiroInputError, printable, read_utf8
+from biro_core.routefile import read_route
 
 # `biro` sub-commands of this module (entry-point group biro.commands in pyproject.toml): name -> help
 HELP = {
@@ -33,6 +34,9 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
                         "exit when it ends")
     parser.add_argument("--rate", type=_rate, default=1.0, metavar="X", help="replay speed, x real time (default 1)")
     parser.add_argument("--record", metavar="DIR", help="record the rides as rosbag2 MCAP bags under DIR")
+    parser.add_argument("--route", metavar="ROUTE.csv",
+                        help="route file (contract §8): the mpc node advises along it (/biro/advice); without "
+                        "it no advice is published")
     parser.add_argument("--graph", metavar="FILE", default=None,
                         help="launch YAML listing the nodes (default: biro_bringup/config/graph.yaml)")
 
@@ -46,8 +50,10 @@ def run_launch(args: argparse.Namespace) -> int:
             read_utf8(path, opt)  # YAML is UTF-8: a binary or latin-1 file is one line, not a traceback
     if args.replay is not None:
         check_replay_source(args.replay)
+    if args.route is not None:
+        read_route(args.route)  # a route with no usable rows is refused here, before any node starts
     return launch(graph=args.graph or DEFAULT_GRAPH, params=args.params, replay=args.replay, rate=args.rate,
-                  record=args.record)
+                  record=args.record, route=args.route)
 
 
 CSV_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".txt")

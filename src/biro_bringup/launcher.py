@@ -44,7 +44,7 @@ from biro_core.errors import BiroInputError, printable, read_utf8
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 DEFAULT_GRAPH = CONFIG_DIR / "graph.yaml"
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
-ROLES = ("", "can_source", "bag_source", "recorder")
+ROLES = ("", "can_source", "bag_source", "recorder", "route_consumer")
 LAUNCH_SECTION = "biro_launch"  # section of a --params file that overrides the graph YAML
 
 
@@ -260,13 +260,15 @@ def plan(
     replay: str | Path | None = None,
     rate: float = 1.0,
     record: str | Path | None = None,
+    route: str | Path | None = None,
     params_override: Path | None = None,
     state_dir: Path | None = None,
     available: Callable[[str], bool] = module_available,
     warn: Callable[[str], None] = print,
 ) -> list[NodeSpec]:
     """The processes to start for this command line (pure apart from `available`). In a replay,
-    every node's `run_state` parameter points into `state_dir` (when given)."""
+    every node's `run_state` parameter points into `state_dir` (when given). A `route_consumer` node
+    (the mpc advice) runs only with a route (`--route`), which it gets as its `route` parameter."""
     if not rate > 0 or rate != rate:
         raise BiroInputError(f"--rate must be > 0, got {rate}")
     mode = "live"
@@ -292,6 +294,10 @@ def plan(
             if mode == "log":
                 s.overrides.update(source="log", log_path=str(replay_path), rate=float(rate),
                                    start_delay_s=config.replay_start_delay_s)
+        elif s.role == "route_consumer":
+            if route is None:
+                continue
+            s.overrides["route"] = str(Path(route).resolve())
         elif s.role == "bag_source":
             if mode != "bag":
                 continue
@@ -596,6 +602,7 @@ def launch(
     replay: str | Path | None = None,
     rate: float = 1.0,
     record: str | Path | None = None,
+    route: str | Path | None = None,
     diagnostics: bool = True,
     out: Callable[[str], None] | None = None,
     state_dir: str | Path | None = None,
@@ -624,7 +631,7 @@ def launch(
         if state_dir is None and replay is not None:
             state_dir = (Path(record) / time.strftime("run_state_%Y%m%dT%H%M%S", time.gmtime())) if record \
                 else workdir
-        specs = plan(config, replay=replay, rate=rate, record=record, params_override=override_file,
+        specs = plan(config, replay=replay, rate=rate, record=record, route=route, params_override=override_file,
                      state_dir=state_dir, warn=out or (lambda t: print(t, flush=True)))
         for spec in specs:  # a state file the user's --params names explicitly is kept
             if spec.run_state and spec.run_state in _explicit_params(override_file, spec.name):

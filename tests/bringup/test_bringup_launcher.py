@@ -93,6 +93,21 @@ def test_bag_replay_uses_player_and_sim_time(tmp_path: Path) -> None:
     assert by["dynamics"].overrides["use_sim_time"] is True
 
 
+def test_the_mpc_node_runs_only_with_a_route_and_gets_it(tmp_path: Path) -> None:
+    log = tmp_path / "ride.log"
+    log.write_text("(0.0) can0 100#00\n")
+    route = tmp_path / "route.csv"
+    route.write_text("# biro-route: 1\ndistance_m,speed_limit_mps,stop\n0,10,0\n500,10,1\n")
+    without = {s.name for s in plan(load_graph(), replay=log, available=lambda m: True, warn=lambda t: None)}
+    assert "mpc" not in without and {"can_bridge", "dynamics"} <= without
+    by = {s.name: s for s in plan(load_graph(), replay=log, route=route, available=lambda m: True,
+                                  warn=lambda t: None)}
+    mpc = by["mpc"]
+    assert mpc.module == "biro_mpc.node" and not mpc.required  # the graph estimates on without advice
+    assert mpc.overrides["route"] == str(route.resolve()) and mpc.overrides["use_sim_time"] is True
+    assert "route:=" + str(route.resolve()) in mpc.command("py")
+
+
 def test_replay_state_is_the_runs_own_and_live_state_the_cars(tmp_path: Path) -> None:
     log = tmp_path / "ride.log"
     log.write_text("(0.0) can0 100#00\n")
@@ -356,8 +371,10 @@ def test_replay_source_crash_is_not_replayed_again(tmp_path: Path) -> None:
 
 
 def test_cli_bad_input_exit_2(tmp_path: Path) -> None:
+    (tmp_path / "empty_route.csv").write_text("# biro-route: 1\ndistance_m\n")
     for args in (["--replay", str(tmp_path / "missing.log")], ["--params", str(tmp_path / "none.yaml")],
-                 ["--rate", "0", "--replay", str(tmp_path)]):
+                 ["--rate", "0", "--replay", str(tmp_path)], ["--route", str(tmp_path / "no_route.csv")],
+                 ["--route", str(tmp_path / "empty_route.csv")]):
         r = subprocess.run([sys.executable, "-m", "biro_core.cli", "launch", *args], capture_output=True, text=True,
                            timeout=60)
         assert r.returncode == 2, (args, r.stderr)

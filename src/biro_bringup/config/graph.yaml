@@ -51,6 +51,10 @@ nodes:
     ready: subscribed                 # replay starts once its subscriptions exist
     required: true
     role: recorder                    # started only with --record DIR
+  - name: mpc
+    module: biro_mpc.node               # eco-driving advice on /biro/advice (docs/mpc.md)
+    required: false                     # advice is a service to the driver: the graph estimates without it
+    role: route_consumer                # started only with --route ROUTE.csv, which it gets as `route`
   - name: bag_player
     module: biro_bringup.player
     params: player.yaml
