@@ -278,9 +278,12 @@ class Predictor:
         if n > 2:
             # While driving, two estimates of the whole ride: (a) the energy used so far + the plan's rest,
             # (b) the before-ride prediction. (a) carries the plan's phase error (a stop just behind or just
-            # ahead), (b) what the route could not tell. Their held-out errors give, per fraction, the blend
-            # weight w of (a) with the smallest error and that error's spread, in units of the whole ride's
-            # prediction (a relative error of a rest that tends to 0 would explode).
+            # ahead), (b) what the route could not tell. They are blended with the share driven as the weight
+            # of (a); the held-out errors of that blend give its spread per fraction, in units of the whole
+            # ride's prediction (a relative error of a rest that tends to 0 would explode). Measured, leave-
+            # one-trip-out on the i3 (bench/study_predict.py): least-squares weights learned on the plan alone
+            # (without the filter that corrects the rest) gave 13.9 / 11.7 / 7.0 % median at 10 / 25 / 50 %
+            # and 78-96 % calibration; the share driven 13.0 / 10.5 / 7.2 % and 85-96 %.
             err_a, err_b = [], []
             for r, e, e_base, (drive_at, load_at) in kept:
                 whole = self.stacked(e * math.exp(self.bias), e_base)
@@ -289,11 +292,7 @@ class Predictor:
                 err_b.append(np.full(REST_FRACTIONS.size, (r.measured_j - whole) / whole))
             ea, eb = np.array(err_a), np.array(err_b)
             diff = ea - eb
-            w = np.clip(-np.sum(eb * diff, axis=0) / np.maximum(np.sum(diff**2, axis=0), 1e-12), 0.0, 1.0)
-            # never below the share driven: these weights are learned on the plan alone, without the online
-            # filter that corrects the rest (leave-one-trip-out on the i3: w = 1 gave 1.7 / 6.4 % at 90 %, the
-            # plain least-squares w 3.7 / 9.7 %)
-            w = np.maximum(w, REST_FRACTIONS)
+            w = REST_FRACTIONS.copy()
             blended = eb + w * diff
             rms = np.sqrt(np.sum(blended**2, axis=0) / (n - 1)) * widen
             # a few rides make the spread at each fraction noisy: the envelope from the end (more left to drive
