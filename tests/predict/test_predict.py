@@ -167,6 +167,11 @@ def test_cli_without_history_and_with_a_bad_route(tmp_path, capsys) -> None:
     assert data["online"] == [] and "measured_energy_wh" not in data
     assert data["route_distance_m"] == 2000.0
     assert any("physics-only" in n for n in data["notes"])
+    # a past ride too short to learn from is left out with a line, the rest of the history is used
+    short = tmp_path / "short.csv"
+    write_telemetry(short, virtual_ride(60, length_m=5000.0).select(np.arange(5)))
+    assert main(["predict", "--route", str(route), "--history", str(short), "--json", str(out)]) == 0
+    assert "left out" in capsys.readouterr().err
     bad = tmp_path / "bad.csv"
     bad.write_text("elevation_m\n1\n2\n", encoding="utf-8")
     assert main(["predict", "--route", str(bad)]) == 2

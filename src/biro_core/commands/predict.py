@@ -41,7 +41,12 @@ def run(args: argparse.Namespace) -> int:
     ride_tel = load_ride(args.ride) if args.ride else None
     name = args.profile or route.vehicle or (tels[0].vehicle if tels else None) or "biro"
     model = Model(load_profile(name))
-    history = [history_ride(t, model) for t in tels]
+    history = []
+    for path, tel in zip(args.history, tels, strict=True):
+        try:
+            history.append(history_ride(tel, model))
+        except BiroInputError as exc:  # one unusable past ride (too short, no speed) costs only itself
+            print(f"history {printable(path, 200)} left out: {exc}", file=sys.stderr)
     predictor = Predictor(model, family=args.family).fit(history)
     plan = predictor.plan(route)
     out: dict = {"route_distance_m": round(route.length_m, 1), "before": plan.before.to_json(), "online": []}
