@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
+from biro_core.atmosphere import ZERO_C_K
 from biro_core.effects import CATALOG, effect_class
 from biro_core.errors import BiroInputError
 from biro_core.fit import fit_profile
@@ -363,7 +364,7 @@ def failures(ride: PreparedRide, power: np.ndarray) -> dict[str, Any]:
     if inp.soc_measured is not None:
         by["soc"] = inp.soc_measured
     if inp.ambient_temp_k is not None:
-        by["ambient_temp_c"] = inp.ambient_temp_k - 273.15
+        by["ambient_temp_c"] = inp.ambient_temp_k - ZERO_C_K
     if inp.heading is not None:
         by["heading_deg"] = np.degrees(inp.heading)
     binned = {}

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biro_core.atmosphere import ZERO_C_K
 from biro_core.errors import BiroInputError
 from biro_core.seams import FILLS_KEY, GAPS_KEY, SPLICES_KEY, find_fills, find_gaps
 from biro_core.telemetry import (
@@ -91,7 +92,7 @@ ALIASES.update(
         "pressure_kpa": Alias("pressure_pa", 1000.0, doc="kPa"),
         "temp_c": Alias("ambient_temp_c", doc="ambient °C"),
         "temp_f": Alias("ambient_temp_c", 5 / 9, -32 * 5 / 9, doc="ambient °F"),
-        "temp_k": Alias("ambient_temp_c", 1.0, -273.15, doc="ambient kelvin"),
+        "temp_k": Alias("ambient_temp_c", 1.0, -ZERO_C_K, doc="ambient kelvin"),
         "lat_dm": Alias("lat_deg", parser=_dm, doc="'deg decimal-minutes', e.g. '34 11.28809'"),
         "lon_dm": Alias("lon_deg", parser=_dm, doc="'deg decimal-minutes', e.g. '-117 25.75793'"),
         "gnss_alt_ft": Alias("gnss_alt_m", 0.3048, doc="feet"),

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from biro_core import plots
+from biro_core.atmosphere import ZERO_C_K
 from biro_core.effects import effect_class
 from biro_core.errors import BiroInputError
 from biro_core.numerics import cumulative_trapezoid
@@ -493,7 +494,7 @@ def residual_inputs(d: Any) -> tuple[list[tuple[str, str, np.ndarray]], list[str
         (
             "ambient_temp",
             "ambient temperature, °C",
-            None if inp.ambient_temp_k is None else np.asarray(inp.ambient_temp_k) - 273.15,
+            None if inp.ambient_temp_k is None else np.asarray(inp.ambient_temp_k) - ZERO_C_K,
             "no ambient_temp_c column",
         ),
         (
