@@ -8,7 +8,7 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 ROS_PACKAGES = ["biro_bringup", "biro_can_bridge", "biro_dynamics", "biro_elevation", "biro_interfaces", "biro_mpc",
-                "biro_predictor"]
+                "biro_predictor", "biro_ros"]
 
 
 @pytest.mark.parametrize("name", ROS_PACKAGES)
@@ -22,7 +22,7 @@ def test_package_xml(name: str) -> None:
     if name == "biro_interfaces":
         assert [g.name for g in pkg.member_of_groups] == ["rosidl_interface_packages"]
         msgs = sorted(p.stem for p in (SRC / name / "msg").glob("*.msg"))
-        assert msgs == ["ElevationEstimate", "EnergyEstimate", "GnssStatus", "MotorState", "RentalInfo"]
+        assert msgs == ["Advice", "ElevationEstimate", "EnergyEstimate", "GnssStatus", "MotorState", "RentalInfo"]
         cmake = (SRC / name / "CMakeLists.txt").read_text()
         assert all(f'"msg/{m}.msg"' in cmake for m in msgs)
 
