@@ -27,12 +27,12 @@ $(IFACE_STAMP): $(PIP_STAMP) $(IFACE_SRCS) scripts/build_interfaces.sh
 
 # lint-imports: the import contract in pyproject.toml ([tool.importlinter]: layers, biro_core alone, no cycles)
 test: setup
-	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/ruff check src tests bench scripts
 	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest -q
 
 lint: setup
-	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/ruff check src tests bench scripts
 	$(VENV)/bin/lint-imports --no-cache
 
 demo: setup

@@ -23,7 +23,7 @@ CORE_COMMANDS: dict[str, tuple[str, str]] = {
     "import": ("biro_core.commands.import_ride", "convert real logs (TUM BMW i3, LeafSpy, any CSV) to telemetry CSV"),
     "table2": ("biro_core.commands.table2", "ingest paper Table 2, check it, fit motor losses and R_i"),
     "breakdown": ("biro_core.commands.breakdown", "energy by effect and the crew-mass study (paper Figs. 17-18)"),
-    "coastdown": ("biro_core.commands.coastdown", "fit C_a and C_r on coast-down runs, with σ and the runs to drive (§9)"),
+    "coastdown": ("biro_core.commands.coastdown", "fit C_a and C_r on coast-down runs, σ and the runs to drive (§9)"),
     "effects": ("biro_core.commands.effects", "list the effect catalog: parameters, units, defaults, bounds (§2)"),
     "mpc": ("biro_core.commands.mpc", "eco-driving MPC in closed loop on the virtual car, PID beside it (§7)"),
     "predict": ("biro_core.commands.predict", "energy and range of a route before and while driving (§8)"),

@@ -60,8 +60,8 @@ def test_run_node_survives_callback_errors_and_ends_on_finished(no_thread_leak) 
 def test_bad_parameter_is_exit_2(no_thread_leak) -> None:
     from rclpy.context import Context
 
-    from biro_ros.noderunner import run_node
     from biro_bringup.testing_nodes import TestNode
+    from biro_ros.noderunner import run_node
 
     assert run_node(TestNode, ["x", "--ros-args", "-p", "mode:=bogus"], context=Context()) == 2
 
