@@ -8,7 +8,8 @@ The car rolls with no traction, so its speed obeys paper eq. 9 with the catalog'
 m = vehicle + crew (+ extra_mass), J, A and g from the profile; ρ from the run's pressure and
 temperature when logged; α = atan(slope), slope positive uphill; u the steady wind's component
 against travel (w > 0 a headwind on the reference heading, c = cos of the run's heading to it).
-`road_force_n` writes this force once; tests check it against `Model.mechanics`.
+`road_force_n` evaluates these forces through the catalog effects themselves; tests check it against
+`Model.mechanics`.
 
 We fit the *speed* (eq. 11), not a differentiated acceleration: all runs jointly, parameters
 θ = [C_a, C_r, v0 of each run, (w)]. Where a run's road is flat (or of one constant slope) and its
@@ -33,9 +34,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from biro_core.effects import G
+from biro_core.effects import Aero, Context, G, Grade, RideState, Rolling
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
+from biro_core.ops import NUMPY
 from biro_core.profile import Profile
 from biro_core.ride import prepare_ride
 from biro_core.telemetry import Telemetry
@@ -110,12 +112,18 @@ def vehicle_of(profile: Profile) -> Vehicle:
     )
 
 
+_ROLLING, _AERO, _GRADE = Rolling(), Aero(), Grade()
+
+
 def road_force_n(veh: Vehicle, c_a, c_r, mass_kg, rho, speed, slope=0.0, air_offset=0.0):
-    """Paper eq. 9: rolling + aero + grade (catalog `rolling`, `aero`, `grade`, `wind`), N, opposing motion."""
-    alpha = np.arctan(slope)
-    x = speed + air_offset
-    rolling_and_grade = mass_kg * veh.g * (c_r * np.cos(alpha) + np.sin(alpha))
-    return rolling_and_grade + 0.5 * rho * c_a * veh.frontal_area_m2 * x * np.abs(x)
+    """Paper eq. 9, N, opposing motion: the catalog's own `rolling`, `aero` and `grade` forces (their
+    `force_n`, not a copy), with the air speed v + `air_offset` that the `wind` effect would give."""
+    st = RideState(speed=speed, accel=0.0, slope=slope, air_density=rho)
+    cx = Context(mass_kg=mass_kg, alpha=np.arctan(slope), air_speed=speed + air_offset, road_load_factor=1.0,
+                 g=veh.g)
+    return (_ROLLING.force_n({"c_r": c_r}, st, cx, NUMPY)
+            + _AERO.force_n({"c_a": c_a, "frontal_area_m2": veh.frontal_area_m2}, st, cx, NUMPY)
+            + _GRADE.force_n({}, st, cx, NUMPY))
 
 
 # --- runs from rides ----------------------------------------------------------------------------
