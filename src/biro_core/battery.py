@@ -54,6 +54,18 @@ class Battery:
         f = ca.interpolant("ocv", "linear", [list(self._soc)], list(self.cells * self._cell_v))
         return f(soc)
 
+    def current_casadi(self, power_w: Any, soc: Any, disc_floor_v2: float = 1.0) -> Any:
+        """Eq. 6's stable root as a CasADi expression (the MPC), the same as `solve`: I = (V_oc − sqrt(V_oc² −
+        4·R·P)) / (2R). The discriminant is floored at `disc_floor_v2` (V²), not 0, so that a plan's gradient
+        stays finite at the pack's maximum-power point instead of leaving the solver's domain."""
+        import casadi as ca
+
+        v_oc = self.ocv_casadi(soc)
+        r = self.r_i_ohm
+        if r > 0:
+            return (v_oc - ca.sqrt(ca.fmax(v_oc * v_oc - 4.0 * r * power_w, disc_floor_v2))) / (2.0 * r)
+        return power_w / v_oc
+
     def solve(self, power_w: Any, soc: Any) -> BatteryResult:
         """Current that delivers terminal power `power_w` at `soc`, solving eq. 6 for I (numpy).
 

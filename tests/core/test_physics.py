@@ -100,6 +100,16 @@ def test_battery_current_solves_eq_6_both_signs(power, soc):
     assert res.over_demand[0] == (i < -60.0 or i > 150.0)  # the pack limits of the profile
 
 
+@pytest.mark.parametrize("power", [-4000.0, 0.0, 5000.0])
+@pytest.mark.parametrize("soc", [0.1, 0.84])
+def test_battery_current_in_casadi_solves_eq_6_as_numpy_does(power, soc):
+    """The MPC's current (CasADi) is the battery's eq. 6, and satisfies P = V_oc·I − I²R by itself."""
+    bat = Battery(BIRO, r_i_ohm=0.019)
+    i_casadi = float(bat.current_casadi(power, soc))
+    assert i_casadi == pytest.approx(float(bat.solve(np.array([power]), soc).current_a[0]), rel=1e-12, abs=1e-12)
+    assert float(bat.ocv(soc)) * i_casadi - i_casadi**2 * 0.019 == pytest.approx(power, abs=1e-9)
+
+
 def test_battery_over_demand_is_flagged_not_hidden():
     bat = Battery(BIRO, r_i_ohm=0.019)
     v_oc = bat.ocv(0.5)

@@ -70,11 +70,7 @@ class MpcPhysics:
         self._battery = battery
         v_oc = battery.ocv_casadi(soc)
         p_term = pt.terminal_power
-        r = battery.r_i_ohm
-        if r > 0:  # eq. 6 on its stable root; the square root kept ≥ 0 so a plan never leaves the domain
-            current = (v_oc - ca.sqrt(ca.fmax(v_oc * v_oc - 4.0 * r * p_term, 1.0))) / (2.0 * r)
-        else:
-            current = p_term / v_oc
+        current = battery.current_casadi(p_term, soc)  # eq. 6, the battery's own (its stable root)
         self.resist = ca.Function("resist", [v, s], [rest])
         self.dresist = ca.Function("dresist", [v, s], [ca.jacobian(rest, v)])
         self.wheel = ca.Function("wheel", [v, a, s], [wheel])
