@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from biro_core.numerics import integrate
+
 TAU_S = 600.0
 T_COLD_C = 16.0
 T_HOT_C = 24.0
@@ -79,5 +81,4 @@ class LoadModel:
         if t1_s <= t0_s:
             return 0.0
         t = np.linspace(t0_s, t1_s, max(3, int((t1_s - t0_s) / 20.0) + 1))
-        p = self.power_w(temp_c, t)
-        return float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t)))
+        return integrate(self.power_w(temp_c, t), t)
