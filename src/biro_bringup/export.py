@@ -79,8 +79,9 @@ def _bag_dir(path: Path) -> Path:
     return path
 
 
-def is_bag(path: Path) -> bool:
-    """What the bag reader claims: any directory (it says why when it holds no bag), a .mcap or .db3 file."""
+def _claims(path: Path) -> bool:
+    """What the bag reader takes on (not whether it is a good bag: `launcher.is_bag` asks that): any
+    directory (it says why when it holds no bag), a .mcap or .db3 file."""
     return path.is_dir() or (path.is_file() and path.suffix.lower() in BAG_SUFFIXES)
 
 
@@ -187,6 +188,6 @@ def export_bag(bag: str | Path, csv: str | Path, rate_hz: float | None = None) -
 
 
 BAG_READER = RideReader(
-    "rosbag2 bag", is_bag, bag_to_telemetry,
+    "rosbag2 bag", _claims, bag_to_telemetry,
     "rosbag2 bag of the graph (its directory with metadata.yaml, or the .mcap / .db3 in it)",
 )
