@@ -50,6 +50,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ElevationEstimate.msg"
   "msg/EnergyEstimate.msg"
   "msg/Advice.msg"
+  "msg/Range.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 
