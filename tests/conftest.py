@@ -1,13 +1,16 @@
 """Shared test set-up: every test session gets its own isolated ROS 2 network.
 
 Set at import time (before any test imports rclpy or starts a subprocess, which inherit them):
-ROS_DOMAIN_ID derived from the pid (1..101), DDS discovery on localhost only, and ROS_LOG_DIR in
-a temp folder, so parallel test runs of several engineers on this machine never see each other
-and nothing is written under ~/.ros.
+ROS_DOMAIN_ID from a lock taken at start (the first free of /tmp/biro-ros-domain-<id>.lock,
+id 1..101, held with flock until this process ends: two runs on one machine, or two xdist
+workers, never share a domain, which the old `1 + pid % 101` could not promise), DDS discovery on
+localhost only, and ROS_LOG_DIR in a temp folder named after that domain, so parallel test runs
+of several engineers on this machine never see each other and nothing is written under ~/.ros.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 import tempfile
@@ -17,11 +20,29 @@ from pathlib import Path
 
 import pytest
 
-ROS_DOMAIN_ID = 1 + os.getpid() % 101
+DOMAIN_IDS = range(1, 102)  # Fast DDS: 0..232 on Linux; 0 is left to people and the car
+DOMAIN_LOCK = "/tmp/biro-ros-domain-{}.lock"
+
+
+def claim_domain(ids: range = DOMAIN_IDS, pattern: str = DOMAIN_LOCK) -> tuple[int, object]:
+    """The first domain id whose lock file no live process holds, and the open, locked file (keep
+    it open: the kernel releases the lock when this process ends, however it ends)."""
+    for domain in ids:
+        lock = open(pattern.format(domain), "a")  # noqa: SIM115 - held open for the whole session
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        return domain, lock
+    raise RuntimeError(f"every ROS domain {ids.start}..{ids.stop - 1} is locked by another test run")
+
+
+ROS_DOMAIN_ID, _DOMAIN_LOCK_FILE = claim_domain()
 os.environ["ROS_DOMAIN_ID"] = str(ROS_DOMAIN_ID)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
-_LOG_DIR = tempfile.mkdtemp(prefix="biro-test-roslog-")
+_LOG_DIR = tempfile.mkdtemp(prefix=f"biro-test-roslog-d{ROS_DOMAIN_ID}-")
 os.environ["ROS_LOG_DIR"] = _LOG_DIR
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]

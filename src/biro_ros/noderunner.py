@@ -17,6 +17,13 @@ Used by every `biro_*/node.py`:
 A ValueError or rclpy ParameterException while constructing the node (a bad parameter) is printed
 as one line and the process exits 2; the launcher does not restart a node that exits 2.
 
+Startup is safe against a signal at any moment. Python turns a SIGINT into KeyboardInterrupt
+from its first instruction on, so a SIGINT during the ~0.5 s of imports before `run_node` used to
+end in a traceback. A spawner (the launcher) therefore starts nodes with SIGINT and SIGTERM
+blocked (`block_stop_signals` as preexec_fn; the mask survives exec): a signal that arrives early
+stays pending, and `run_node` unblocks them only once its own handler is installed, so the
+pending signal is then taken as a clean stop (exit 0, before or after the node is built).
+
 A node ends the process itself (e.g. the CAN bridge at the end of a replayed log) by setting
 `node.finished = True` and optionally `node.exit_code`; `node.close()`, when defined, runs before
 the node is destroyed (the recorder closes its bag there).
@@ -34,6 +41,12 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 MAX_CONSECUTIVE_ERRORS = 50
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def block_stop_signals() -> None:
+    """preexec_fn for a node's process: SIGINT/SIGTERM wait (pending) until run_node handles them."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
 
 
 def run_node(
@@ -66,13 +79,18 @@ def run_node(
         def _on_signal(signum: int, _frame: Any) -> None:
             stop.set()
 
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             previous[sig] = signal.signal(sig, _on_signal)
+        # A signal that came while the process was starting (blocked by the spawner) lands now,
+        # in _on_signal: a clean stop, not a KeyboardInterrupt.
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     rclpy.init(args=argv, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
     code = 0
     try:
+        if stop.is_set():  # stopped before the node existed: nothing to build or to close
+            return 0
         try:
             node = node_factory(context=ctx) if _takes_context(node_factory) else node_factory()
         except (ValueError, ParameterException) as exc:  # a bad parameter: one line, exit 2
