@@ -4,6 +4,8 @@ Reads the Biro's buses (SocketCAN live, a replayed candump/asc/blf log, or pytho
 udp_multicast buses for tests) and publishes the graph's topics, stamped with bus time:
 /biro/motor, /biro/battery, /biro/pressure, /biro/ambient_temperature, /biro/humidity, /biro/fix,
 /biro/gnss, /biro/rental, /diagnostics (1 Hz) and, replaying a log with publish_clock, /clock.
+Topic names are relative (`biro/motor`: under a namespace /NS/biro/motor); /diagnostics and /clock
+are global. A lifecycle node (configure opens the buses, activate publishes, see CanBridgeNode).
 Parameters: config/can_bridge.yaml (every one documented there). It never transmits on a bus.
 """
 
@@ -15,7 +17,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rclpy.node import Node
+from rclpy.lifecycle import Node as LifecycleNode
+from rclpy.lifecycle import State as LifecycleState
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from biro_can_bridge import convert
@@ -60,68 +64,61 @@ def build_source(kind: str, channels: list[str], log_path: str, rate: float, bac
     return srcs[0] if len(srcs) == 1 else MultiSource(srcs)
 
 
-class CanBridgeNode(Node):
-    """Wires the receiver to publishers and timers; all decoding is in the pure modules."""
+class CanBridgeNode(LifecycleNode):
+    """A managed (lifecycle) node, like ros2_socketcan's bridge; all decoding is in the pure modules.
+
+    - configure: load the DBC, build the receiver, open the buses (one that cannot be opened yet is
+      retried with back-off: the car's CAN may come up later) or the log, create the publishers;
+    - activate: publish (a replay starts `start_delay_s` later, for DDS endpoint matching);
+    - deactivate: stop publishing, keep the buses open (live frames are read and dropped, counted
+      in /diagnostics; a log replay pauses);
+    - cleanup / shutdown: close the buses.
+
+    `autostart` (default true) configures and activates at start-up, so the node runs on its own
+    (`ros2 run`, tests); `biro launch` sets it false and drives the transitions itself through
+    the lifecycle services (biro_bringup.lifecycle), activating once the consumers are ready.
+    Publishing is gated by the lifecycle state itself: no hand-made subscriber-count gate.
+    """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("can_bridge", **kwargs)
-        p = self._declare_parameters()
-        self.p = p
-        try:
-            self.codec = Codec(p["dbc_path"] or None)
-        except BiroInputError as exc:
-            raise ValueError(f"parameter 'dbc_path': {exc}") from exc
-        timeouts = default_timeouts(self.codec, factor=p["timeout_factor"], minimum_s=p["timeout_min_s"])
-        source = build_source(p["source"], list(p["channels"]), p["log_path"], p["rate"],
-                              p["backoff_initial_s"], p["backoff_max_s"])
-        self.replay = p["source"] == "log"
-        self.rx = Receiver(self.codec, source, timeouts=timeouts)
-        self.motor = convert.MotorAssembler(side_timeout_s=1.5 * self.codec.messages["MOTOR_L"].cycle_s,
-                                            pedal_timeout_s=timeouts.get("PEDALS", 0.1))
-        self.last_gnss_stat: Sample | None = None
         self.finished = False
         self.exit_code = 0
-        self._end_at: float | None = None
-        self._start_at = time.monotonic() + (p["start_delay_s"] if self.replay else 0.0)
-        self._gate_open, self._gate_count, self._gate_since = False, -1, 0.0
-        self._last_clock = math.nan
         self.published: dict[str, int] = {}
+        self.dropped_inactive = 0  # live frames read while inactive (bus kept open, not published)
+        self.rx: Receiver | None = None
+        self.codec: Codec | None = None
+        self.replay = False
+        self.pub: dict[str, Any] = {}
+        self.clock_pub: Any = None
+        self._poll_timer: Any = None
+        self._end_at: float | None = None
+        self._start_at = math.inf
+        self._last_clock = math.nan
+        self.configure_error = ""
+        self.p = self._declare_parameters()
+        self.diagnostics = diag.DiagnosticsPublisher(self, self._statuses, period_s=self.p["diagnostics_period_s"],
+                                                     stamp=self._diagnostics_stamp)
+        if self.p["autostart"]:
+            self.trigger_configure()
+            if self.state_label() != "inactive":
+                raise ValueError(self.configure_error or "configure failed")
+            self.trigger_activate()
 
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import BatteryState, FluidPressure, NavSatFix, RelativeHumidity, Temperature
-
-        try:
-            from biro_interfaces.msg import GnssStatus, MotorState, RentalInfo
-        except ImportError as exc:  # the interface package is built by `make setup`
-            raise ValueError(f"biro_interfaces is not importable ({exc}): run `make setup`") from exc
-
-        self.types = {"MotorState": MotorState, "GnssStatus": GnssStatus, "RentalInfo": RentalInfo,
-                      "BatteryState": BatteryState, "FluidPressure": FluidPressure, "NavSatFix": NavSatFix,
-                      "RelativeHumidity": RelativeHumidity, "Temperature": Temperature, "Clock": Clock}
-        qos = QoSProfile(depth=p["queue_depth"], reliability=ReliabilityPolicy.RELIABLE)
-        self.pub = {
-            "motor": self.create_publisher(MotorState, "/biro/motor", qos),
-            "battery": self.create_publisher(BatteryState, "/biro/battery", qos),
-            "pressure": self.create_publisher(FluidPressure, "/biro/pressure", qos),
-            "ambient_temperature": self.create_publisher(Temperature, "/biro/ambient_temperature", qos),
-            "humidity": self.create_publisher(RelativeHumidity, "/biro/humidity", qos),
-            "fix": self.create_publisher(NavSatFix, "/biro/fix", qos),
-            "gnss": self.create_publisher(GnssStatus, "/biro/gnss", qos),
-            "rental": self.create_publisher(RentalInfo, "/biro/rental", qos),
-        }
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.clock_pub = (self.create_publisher(Clock, "/clock", 10)
-                          if self.replay and p["publish_clock"] else None)
-        self.create_timer(p["poll_period_s"], self._poll)
-        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
-        self.get_logger().info(
-            f"source={p['source']} channels={list(p['channels'])} log_path={p['log_path'] or '-'} "
-            f"rate={p['rate']:g} dbc={self.codec.dbc_path}")
+    def state_label(self) -> str:
+        """unconfigured / inactive / active / finalized (the lifecycle primary state)."""
+        return self._state_machine.current_state[1]
 
     def _declare_parameters(self) -> dict[str, Any]:
         d = declare
+
+        def tunable(name: str) -> Any:
+            return lambda value: self.p.__setitem__(name, value)
+
         return {
+            # read at configure (they build the receiver and its source): read-only
+            "autostart": d(self, "autostart", True, "configure and activate at start-up; false: wait for "
+                           "the lifecycle transitions (biro launch drives them)"),
             "source": d(self, "source", "socketcan", "where frames come from", choices=SOURCES),
             "channels": d(self, "channels", ["can0", "can1"],
                           "bus channels: SocketCAN interfaces, virtual channel names or multicast groups"),
@@ -136,55 +133,124 @@ class CanBridgeNode(Node):
             "exit_at_end_of_log": d(self, "exit_at_end_of_log", True, "end the process (exit 0) when the log ends"),
             "publish_clock": d(self, "publish_clock", True, "replaying a log: publish /clock from bus time"),
             "start_delay_s": d(self, "start_delay_s", 1.0,
-                               "replaying: wait this long for subscribers before the first frame",
-                               min_value=0.0, max_value=60.0),
+                               "replaying: after activation wait this long (DDS endpoint matching) before "
+                               "the first frame", min_value=0.0, max_value=60.0),
             "end_delay_s": d(self, "end_delay_s", 0.5, "replaying: linger this long after the last frame",
                              min_value=0.0, max_value=60.0),
-            "poll_period_s": d(self, "poll_period_s", 0.01, "how often the bus is read, s",
-                               min_value=0.001, max_value=0.1),
             "max_frames_per_poll": d(self, "max_frames_per_poll", 2000, "frames read per poll at most",
                                      min_value=1, max_value=100000),
-            "diagnostics_period_s": d(self, "diagnostics_period_s", 1.0, "/diagnostics period, s",
-                                      min_value=0.1, max_value=60.0),
             "backoff_initial_s": d(self, "backoff_initial_s", 0.1, "first wait before recreating a failed bus, s",
                                    min_value=0.01, max_value=60.0),
             "backoff_max_s": d(self, "backoff_max_s", 5.0, "longest wait between bus re-creations, s",
                                min_value=0.01, max_value=600.0),
-            "frame_id": d(self, "frame_id", "base_link", "header frame_id of vehicle messages"),
-            "gnss_frame_id": d(self, "gnss_frame_id", "gnss", "header frame_id of /biro/fix and /biro/gnss"),
-            "gnss_uere_m": d(self, "gnss_uere_m", 3.0, "GNSS range error for the NavSatFix covariance, m",
-                             min_value=0.1, max_value=100.0),
-            "battery_design_capacity_ah": d(self, "battery_design_capacity_ah", 111.0,
-                                            "pack capacity for BatteryState.design_capacity, Ah",
-                                            min_value=1.0, max_value=1000.0),
             "queue_depth": d(self, "queue_depth", 100, "publisher queue depth (reliable)",
                              min_value=1, max_value=10000),
+            # tunable: take effect at once (the next poll, message or diagnostics array)
+            "poll_period_s": d(self, "poll_period_s", 0.01, "how often the bus is read, s",
+                               min_value=0.001, max_value=0.1, on_change=self._set_poll_period),
+            "diagnostics_period_s": d(self, "diagnostics_period_s", 1.0, "/diagnostics period, s",
+                                      min_value=0.1, max_value=60.0,
+                                      on_change=lambda v: self.diagnostics.set_period(v)),
+            "frame_id": d(self, "frame_id", "base_link", "header frame_id of vehicle messages",
+                          on_change=tunable("frame_id")),
+            "gnss_frame_id": d(self, "gnss_frame_id", "gnss", "header frame_id of /biro/fix and /biro/gnss",
+                               on_change=tunable("gnss_frame_id")),
+            "gnss_uere_m": d(self, "gnss_uere_m", 3.0, "GNSS range error for the NavSatFix covariance, m",
+                             min_value=0.1, max_value=100.0, on_change=tunable("gnss_uere_m")),
+            "battery_design_capacity_ah": d(self, "battery_design_capacity_ah", 111.0,
+                                            "pack capacity for BatteryState.design_capacity, Ah",
+                                            min_value=1.0, max_value=1000.0,
+                                            on_change=tunable("battery_design_capacity_ah")),
         }
 
-    # ---- timers ---------------------------------------------------------------------------------
-    def _replay_may_start(self) -> bool:
-        """Replaying: start once /biro/motor has subscribers and their count has held for 1 s (every
-        consumer matched: a frame published before its subscriber matches is lost), at most 30 s."""
-        if self._gate_open:
-            return True
-        now = time.monotonic()
-        count = self.pub["motor"].get_subscription_count()
-        if count != self._gate_count:
-            self._gate_count, self._gate_since = count, now
-        if (count > 0 and now - self._gate_since >= 1.0) or now - self._start_at > 30.0:
-            if count == 0:
-                self.get_logger().warning("replay: no subscriber to /biro/motor after 30 s; starting anyway")
-            self._gate_open = True
-        return self._gate_open
+    def _set_poll_period(self, period_s: float) -> None:
+        self.p["poll_period_s"] = period_s
+        if self._poll_timer is not None:
+            self.destroy_timer(self._poll_timer)
+            self._poll_timer = self.create_timer(period_s, self._poll)
 
+    # ---- lifecycle transitions --------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        p = self.p
+        try:
+            try:
+                self.codec = Codec(p["dbc_path"] or None)
+            except BiroInputError as exc:
+                raise ValueError(f"parameter 'dbc_path': {exc}") from exc
+            timeouts = default_timeouts(self.codec, factor=p["timeout_factor"], minimum_s=p["timeout_min_s"])
+            source = build_source(p["source"], list(p["channels"]), p["log_path"], p["rate"],
+                                  p["backoff_initial_s"], p["backoff_max_s"])
+            types = _message_types()
+        except ValueError as exc:
+            self.configure_error = str(exc)
+            self.get_logger().error(f"configure failed: {exc}")
+            if not p["autostart"]:  # driven by the launcher: a bad configuration ends the process (exit 2)
+                print(f"{type(self).__name__}: bad configuration: {exc}", file=sys.stderr, flush=True)
+                self.finished, self.exit_code = True, 2
+            return TransitionCallbackReturn.FAILURE
+        self.types = types
+        self.replay = p["source"] == "log"
+        self.rx = Receiver(self.codec, source, timeouts=timeouts)
+        self.motor = convert.MotorAssembler(side_timeout_s=1.5 * self.codec.messages["MOTOR_L"].cycle_s,
+                                            pedal_timeout_s=timeouts.get("PEDALS", 0.1))
+        self.last_gnss_stat: Sample | None = None
+        qos = QoSProfile(depth=p["queue_depth"], reliability=ReliabilityPolicy.RELIABLE)
+        T = types
+        # relative names: under `-r __ns:=/car2` they are /car2/biro/...; /clock stays global
+        self.pub = {topic: self.create_lifecycle_publisher(T[kind], f"biro/{topic}", qos)
+                    for topic, kind in TOPIC_TYPES.items()}
+        self.clock_pub = (self.create_lifecycle_publisher(T["Clock"], "/clock", 10)
+                          if self.replay and p["publish_clock"] else None)
+        if not self.replay:  # open the buses now (a frame read while inactive is dropped, counted)
+            self.dropped_inactive += len(self.rx.poll(max_frames=p["max_frames_per_poll"], timeout=0.0))
+        self._poll_timer = self.create_timer(p["poll_period_s"], self._poll)
+        self.get_logger().info(
+            f"configured: source={p['source']} channels={list(p['channels'])} log_path={p['log_path'] or '-'} "
+            f"rate={p['rate']:g} dbc={self.codec.dbc_path}; buses {'open' if _source_up(source) else 'retrying'}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._start_at = time.monotonic() + (self.p["start_delay_s"] if self.replay else 0.0)
+        self.get_logger().info("active: publishing")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._start_at = math.inf
+        self.get_logger().info("inactive: not publishing, buses kept open")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        """Close the buses and drop what configure made."""
+        if self._poll_timer is not None:
+            self.destroy_timer(self._poll_timer)
+            self._poll_timer = None
+        for pub in [*self.pub.values(), *([self.clock_pub] if self.clock_pub is not None else [])]:
+            self.destroy_lifecycle_publisher(pub)
+        self.pub, self.clock_pub = {}, None
+        if self.rx is not None and self.rx.source is not None:
+            self.rx.source.close()
+
+    # ---- timers ---------------------------------------------------------------------------------
     def _poll(self) -> None:
-        if self.finished or time.monotonic() < self._start_at:
+        if self.finished or self.rx is None:
             return
-        if self.replay and not self._replay_may_start():
+        if self.state_label() != "active":
+            if not self.replay:  # live: keep the bus drained (no stale backlog on activation), publish nothing
+                self.dropped_inactive += len(self.rx.poll(max_frames=self.p["max_frames_per_poll"], timeout=0.0))
+            return
+        if time.monotonic() < self._start_at:
             return
         if self._end_at is not None:
             if time.monotonic() >= self._end_at:
-                self._publish_diagnostics()
+                self.diagnostics.publish()
                 self.finished = True
             return
         for s in self.rx.poll(max_frames=self.p["max_frames_per_poll"], timeout=0.0):
@@ -244,16 +310,53 @@ class CanBridgeNode(Node):
         elif s.message == "RENTAL":
             self._send("rental", self._header(T["RentalInfo"](**convert.rental_fields(s)), s.bus_time, fid))
 
-    def _publish_diagnostics(self) -> None:
+    def _diagnostics_stamp(self) -> Any:
+        """Replaying: the bus time last put on /clock (None before it: no array stamped 0); live: wall time."""
+        if self.replay:
+            return stamp_msg(self._last_clock) if math.isfinite(self._last_clock) else None
+        return self.get_clock().now().to_msg()
+
+    def _statuses(self) -> list[Any]:
         name = self.get_name()
-        statuses = [diag.status(f"{name}: {n}", level, summary, values, hardware_id="biro_can")
-                    for n, level, summary, values in self.rx.diagnostics()]
-        self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), *statuses))
+        state = self.state_label()
+        if self.rx is None:
+            return [diag.status(f"{name}: bus", diag.WARN, f"{state}: not configured", {"lifecycle_state": state},
+                               hardware_id="biro_can")]
+        out = []
+        for n, level, summary, values in self.rx.diagnostics():
+            if n == "bus":
+                values = {**values, "lifecycle_state": state, "dropped_inactive": str(self.dropped_inactive)}
+                if state != "active":
+                    level, summary = max(level, diag.WARN), f"{state}: not publishing ({summary})"
+            out.append(diag.status(f"{name}: {n}", level, summary, values, hardware_id="biro_can"))
+        return out
 
     def close(self) -> None:
         """Called by run_node before destruction: release the buses."""
-        if self.rx.source is not None:
-            self.rx.source.close()
+        self._release()
+
+
+TOPIC_TYPES = {"motor": "MotorState", "battery": "BatteryState", "pressure": "FluidPressure",
+               "ambient_temperature": "Temperature", "humidity": "RelativeHumidity", "fix": "NavSatFix",
+               "gnss": "GnssStatus", "rental": "RentalInfo"}
+
+
+def _message_types() -> dict[str, Any]:
+    """The message classes the bridge publishes (ValueError if biro_interfaces is not built)."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import BatteryState, FluidPressure, NavSatFix, RelativeHumidity, Temperature
+
+    try:
+        from biro_interfaces.msg import GnssStatus, MotorState, RentalInfo
+    except ImportError as exc:  # the interface package is built by `make setup`
+        raise ValueError(f"biro_interfaces is not importable ({exc}): run `make setup`") from exc
+    return {"MotorState": MotorState, "GnssStatus": GnssStatus, "RentalInfo": RentalInfo,
+            "BatteryState": BatteryState, "FluidPressure": FluidPressure, "NavSatFix": NavSatFix,
+            "RelativeHumidity": RelativeHumidity, "Temperature": Temperature, "Clock": Clock}
+
+
+def _source_up(source: Any) -> bool:
+    return bool(getattr(source, "up", True))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,5 @@
-"""The CAN bridge node in-process: log replay to topics, live virtual bus, diagnostics, parameters."""
+"""The CAN bridge node in-process: log replay to topics, live virtual bus, diagnostics, parameters,
+lifecycle transitions (through its lifecycle services)."""
 
 from __future__ import annotations
 
@@ -194,9 +195,11 @@ def test_node_process_exits_0_at_end_of_log_and_2_on_bad_parameter(tmp_path: Pat
     n = write_ride_log(path, make_ride(1.0), {})
     env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "roslog"))  # domain id and LOCALHOST from conftest
     cmd = [sys.executable, "-m", "biro_can_bridge.node", "--ros-args", "-p", "source:=log",
-           "-p", f"log_path:={path}", "-p", "rate:=0.0", "-p", "start_delay_s:=0.0", "-p", "end_delay_s:=0.1"]
+           "-p", f"log_path:={path}", "-p", "rate:=0.0", "-p", "start_delay_s:=0.0", "-p", "end_delay_s:=0.1",
+           "-p", "subscriber_wait_s:=0.0"]  # (undeclared since the lifecycle bridge: no gate, no hidden wait)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
     assert r.returncode == 0, r.stderr[-500:]
+    assert "no subscriber to /biro/motor" not in r.stderr  # the hidden 30 s wait did not happen
     assert f"end of log: {n} frames, {n} decoded" in r.stderr
     bad = [sys.executable, "-m", "biro_can_bridge.node", "--ros-args", "-p", "source:=log",
            "-p", f"log_path:={tmp_path / 'missing.log'}"]
@@ -216,3 +219,123 @@ def test_bus_time_stamps_carry_into_seconds_and_clamp_at_zero() -> None:
     for t, want in cases.items():
         s = stamp_msg(t)
         assert (s.sec, s.nanosec) == want, t
+
+
+def _spin_until(ex, predicate, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.01)
+    return predicate()
+
+
+def test_lifecycle_transitions_publish_only_while_active_and_keep_the_bus_open(ros_context) -> None:
+    """configure opens the bus, activate publishes, deactivate stops publishing with the bus still
+    open (the same bus object, opened once), activate again publishes again, cleanup closes it; all
+    through the node's lifecycle services, as `biro launch` drives it (biro_bringup.lifecycle)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from biro_bringup import lifecycle
+
+    codec = Codec()
+    channel = f"biro-lifecycle-{os.getpid()}"
+    got: dict[str, list] = {}
+    listener = _listener(ros_context, got)
+    bridge = _bridge(ros_context, source="virtual", channels=[channel], autostart=False, queue_depth=5000)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(listener)
+    ex.add_node(bridge)
+    tx = can.Bus(interface="virtual", channel=channel)
+    bms = [m for m in ride_to_messages(make_ride(2.0, full=False), {}, codec) if m.arbitration_id == 0x130]
+    sent = iter(bms)
+
+    def send(n: int) -> None:
+        for _ in range(n):
+            tx.send(next(sent))
+        for _ in range(30):  # let the bridge poll them and the listener receive what was published
+            ex.spin_once(timeout_sec=0.01)
+
+    try:
+        target = lifecycle.node_path(listener, "can_bridge")
+        assert lifecycle.get_state(listener, target, executor=ex) == "unconfigured"
+        assert bridge.rx is None  # nothing opened before configure
+        lifecycle.change_state(listener, target, "configure", executor=ex)
+        assert lifecycle.get_state(listener, target, executor=ex) == "inactive"
+        source = bridge.rx.source
+        bus = source.bus
+        assert bus is not None and source.opened == 1  # configure opened the bus
+        send(10)
+        assert got["/biro/battery"] == [] and bridge.dropped_inactive == 10  # read, not published
+
+        lifecycle.change_state(listener, target, "activate", executor=ex)
+        send(10)
+        assert _spin_until(ex, lambda: len(got["/biro/battery"]) == 10)
+
+        lifecycle.change_state(listener, target, "deactivate", executor=ex)
+        assert lifecycle.get_state(listener, target, executor=ex) == "inactive"
+        send(10)
+        assert len(got["/biro/battery"]) == 10 and bridge.dropped_inactive == 20
+        assert source.bus is bus and source.opened == 1 and source.restarts == 0  # the bus stayed open
+
+        lifecycle.change_state(listener, target, "activate", executor=ex)
+        send(10)
+        assert _spin_until(ex, lambda: len(got["/biro/battery"]) == 20)
+        assert source.bus is bus and source.opened == 1
+
+        lifecycle.change_state(listener, target, "deactivate", executor=ex)
+        lifecycle.change_state(listener, target, "cleanup", executor=ex)
+        assert source.bus is None  # cleanup closed it
+        assert lifecycle.get_state(listener, target, executor=ex) == "unconfigured"
+    finally:
+        tx.shutdown()
+        ex.shutdown()
+        bridge.destroy_node()
+        listener.destroy_node()
+
+
+def test_tunable_parameters_take_effect_and_read_only_ones_are_refused(ros_context) -> None:
+    """`ros2 param set` semantics (the same on_set_parameters callbacks): frame_id and
+    battery_design_capacity_ah change the next message, poll_period_s and diagnostics_period_s the
+    timers; source (it builds the receiver) is read-only and refused."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from biro_ros.params import tunable
+
+    codec = Codec()
+    channel = f"biro-params-{os.getpid()}"
+    got: dict[str, list] = {}
+    listener = _listener(ros_context, got)
+    bridge = _bridge(ros_context, source="virtual", channels=[channel], queue_depth=5000)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(listener)
+    ex.add_node(bridge)
+    tx = can.Bus(interface="virtual", channel=channel)
+    bms = iter([m for m in ride_to_messages(make_ride(2.0, full=False), {}, codec) if m.arbitration_id == 0x130])
+    try:
+        assert set(tunable(bridge)) == {"poll_period_s", "diagnostics_period_s", "frame_id", "gnss_frame_id",
+                                        "gnss_uere_m", "battery_design_capacity_ah"}
+        tx.send(next(bms))
+        assert _spin_until(ex, lambda: len(got["/biro/battery"]) == 1)
+        first = got["/biro/battery"][0]
+        assert first.header.frame_id == "base_link" and first.design_capacity == pytest.approx(111.0)
+        results = bridge.set_parameters([Parameter("frame_id", value="chassis"),
+                                         Parameter("battery_design_capacity_ah", value=100.0),
+                                         Parameter("poll_period_s", value=0.02),
+                                         Parameter("diagnostics_period_s", value=0.5)])
+        assert all(r.successful for r in results)
+        tx.send(next(bms))
+        assert _spin_until(ex, lambda: len(got["/biro/battery"]) == 2)
+        second = got["/biro/battery"][1]
+        assert second.header.frame_id == "chassis" and second.design_capacity == pytest.approx(100.0)
+        assert bridge._poll_timer.timer_period_ns == 20_000_000
+        assert bridge.diagnostics.period_s == 0.5 and bridge.diagnostics.timer.timer_period_ns == 500_000_000
+        bad = bridge.set_parameters([Parameter("poll_period_s", value=5.0)])[0]
+        assert not bad.successful and "poll_period_s" in bad.reason
+        assert bridge.get_parameter("poll_period_s").value == 0.02
+        ro = bridge.set_parameters([Parameter("source", value="log")])[0]
+        assert not ro.successful and bridge.get_parameter("source").value == "virtual"
+    finally:
+        tx.shutdown()
+        ex.shutdown()
+        bridge.destroy_node()
+        listener.destroy_node()
