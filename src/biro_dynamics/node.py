@@ -1,11 +1,16 @@
 """biro_dynamics: runs the core energy model (biro_core.live.LiveEstimator) on the live signals.
 
-Subscribes /biro/motor (MotorState: speed, the sample clock), /biro/battery (BatteryState: ROS sign,
-current negative when discharging — flipped here to the core's positive-discharging), /biro/elevation
-(slope, positive uphill, and its std), /biro/ambient_temperature (°C), /biro/pressure (Pa),
-/biro/gnss (course), /biro/rental (crew mass). Publishes /biro/energy (EnergyEstimate) at
+Subscribes biro/motor (MotorState: speed, the sample clock), biro/battery (BatteryState: ROS sign,
+current negative when discharging — flipped here to the core's positive-discharging), biro/elevation
+(slope, positive uphill, and its std), biro/ambient_temperature (°C), biro/pressure (Pa),
+biro/gnss (course), biro/rental (crew mass). Publishes biro/energy (EnergyEstimate) at
 `publish_rate_hz` of bus time (so a 20x replay still gives 10 estimates per ride second) and
-/diagnostics at 1 Hz. The estimate is the offline evaluation's, one half-window (1 s) late.
+/diagnostics at 1 Hz (steady clock). The estimate is the offline evaluation's, one half-window (1 s)
+late. Topic names are relative (under the node's namespace; /biro/... without one).
+
+Parameters: `profile` and `state_file` are read at start-up (read-only); the rate, the crew mass
+default, the save period, the input timeouts and the pairing wait are tunable at runtime (the next
+sample uses them).
 
 Inputs are paired by their header stamps, not by arrival order (biro_dynamics.pairing: a motor
 sample waits up to `pairing_wait_s` of bus time for the battery data of its instant, then takes
@@ -22,7 +27,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -43,22 +47,26 @@ class DynamicsNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("dynamics", **kwargs)
         profile = declare(self, "profile", "biro", "vehicle profile: a bundled name or a YAML path")
-        self.rate = declare(self, "publish_rate_hz", 10.0, "rate of /biro/energy", min_value=0.5, max_value=100.0)
+        self.rate = declare(self, "publish_rate_hz", 10.0, "rate of biro/energy, per second of bus time",
+                            min_value=0.5, max_value=100.0, on_change=lambda v: setattr(self, "rate", v))
+        self.rental_seen = False
         crew = declare(self, "crew_mass_kg", -1.0, "crew mass until /biro/rental says; < 0: the profile's",
-                       min_value=-1.0, max_value=1000.0)
+                       min_value=-1.0, max_value=1000.0, on_change=self._set_crew_default)
         self.state_file = declare(self, "state_file", "", "where SOC and energy counters are saved ('' = nowhere)")
         self.save_period = declare(self, "state_save_period_s", 1.0, "how often the counters are saved",
-                                   min_value=0.1, max_value=3600.0)
+                                   min_value=0.1, max_value=3600.0, on_change=lambda v: setattr(self, "save_period", v))
         self.timeouts = {
             "battery": declare(self, "battery_timeout_s", 0.5, "battery data older than this is stale",
-                               min_value=0.01, max_value=60.0),
+                               min_value=0.01, max_value=60.0, on_change=lambda v: self._set_timeout("battery", v)),
             "elevation": declare(self, "elevation_timeout_s", 2.0, "slope older than this: flat road assumed",
-                                 min_value=0.01, max_value=600.0),
+                                 min_value=0.01, max_value=600.0,
+                                 on_change=lambda v: self._set_timeout("elevation", v)),
             "ambient": declare(self, "ambient_timeout_s", 5.0, "temperature/pressure older than this are unused",
-                               min_value=0.01, max_value=600.0),
+                               min_value=0.01, max_value=600.0, on_change=lambda v: self._set_timeout("ambient", v)),
         }
         self.pairing_wait = declare(self, "pairing_wait_s", 1.0, "how long (bus time) a motor sample waits for its "
-                                    "battery data before it is used without", min_value=0.0, max_value=10.0)
+                                    "battery data before it is used without", min_value=0.0, max_value=10.0,
+                                    on_change=lambda v: self.pairing.set_wait(v))
         try:
             self.model = Model(load_profile(profile))
         except BiroInputError as exc:
@@ -68,31 +76,47 @@ class DynamicsNode(Node):
         self._restored = not self.state_file
         self.latest: Estimate | None = None
         self.last: dict[str, tuple[float, Any]] = {}  # newest message of each input (for /diagnostics)
-        self.pairing = StampPairing({**self.timeouts, "temperature": self.timeouts["ambient"],
-                                     "pressure": self.timeouts["ambient"], "gnss": GNSS_TIMEOUT_S},
-                                    wait_s=self.pairing_wait)
+        self.pairing = StampPairing({**self._pairing_timeouts(), "gnss": GNSS_TIMEOUT_S}, wait_s=self.pairing_wait)
         self._last_pub_t = -math.inf
         self.samples = 0
         self._last_save = time.monotonic()
         self._save_failed = False
 
-        from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import BatteryState, FluidPressure, Temperature
 
-        from biro_interfaces.msg import ElevationEstimate, EnergyEstimate, GnssStatus, MotorState, RentalInfo
+        from biro_interfaces.msg import (
+            EffectEnergy,
+            ElevationEstimate,
+            EnergyEstimate,
+            GnssStatus,
+            MotorState,
+            RentalInfo,
+        )
 
-        self.EnergyEstimate = EnergyEstimate
+        self.EnergyEstimate, self.EffectEnergy = EnergyEstimate, EffectEnergy
         # deep queues: a 20x replay on a busy machine delivers bursts; a dropped sample bends the energy integral
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(MotorState, "/biro/motor", self.on_motor, qos)
-        for topic, typ, key in (("/biro/battery", BatteryState, "battery"), ("/biro/elevation", ElevationEstimate,
-                                "elevation"), ("/biro/ambient_temperature", Temperature, "temperature"),
-                                ("/biro/pressure", FluidPressure, "pressure"), ("/biro/gnss", GnssStatus, "gnss")):
+        self.create_subscription(MotorState, "biro/motor", self.on_motor, qos)
+        for topic, typ, key in (("biro/battery", BatteryState, "battery"), ("biro/elevation", ElevationEstimate,
+                                "elevation"), ("biro/ambient_temperature", Temperature, "temperature"),
+                                ("biro/pressure", FluidPressure, "pressure"), ("biro/gnss", GnssStatus, "gnss")):
             self.create_subscription(typ, topic, lambda m, k=key: self.on_input(k, m), qos)
-        self.create_subscription(RentalInfo, "/biro/rental", self.on_rental, qos)
-        self.pub = self.create_publisher(EnergyEstimate, "/biro/energy", qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_subscription(RentalInfo, "biro/rental", self.on_rental, qos)
+        self.pub = self.create_publisher(EnergyEstimate, "biro/energy", qos)
+        self.diagnostics = diag.DiagnosticsPublisher(self, self.diagnostic_statuses)
+
+    def _pairing_timeouts(self) -> dict[str, float]:
+        return {**self.timeouts, "temperature": self.timeouts["ambient"], "pressure": self.timeouts["ambient"]}
+
+    def _set_timeout(self, key: str, value: float) -> None:
+        """A new input timeout: the pairing judges the next sample with it."""
+        self.timeouts[key] = value
+        self.pairing.timeouts.update(self._pairing_timeouts())
+
+    def _set_crew_default(self, crew_kg: float) -> None:
+        """The crew mass used until /biro/rental reports one (< 0: the profile's); a reported one wins."""
+        if not self.rental_seen:
+            self.est.crew_mass_kg = self.model.profile.vehicle["crew_mass_kg"] if crew_kg < 0 else crew_kg
 
     @property
     def rejected_stamps(self) -> int:
@@ -107,6 +131,7 @@ class DynamicsNode(Node):
 
     def on_rental(self, msg: Any) -> None:
         if math.isfinite(msg.crew_mass_kg) and 0.0 <= msg.crew_mass_kg <= 1000.0:
+            self.rental_seen = True
             self.est.crew_mass_kg = float(msg.crew_mass_kg)
 
     def on_motor(self, msg: Any) -> None:
@@ -167,12 +192,15 @@ class DynamicsNode(Node):
         msg.modeled_soc = e.modeled_soc
         msg.over_demand = e.over_demand
         names = list(e.effect_energy_j)
+        msg.effects = [self.EffectEnergy(name=n, power_w=float(e.effect_power_w.get(n, 0.0)),
+                                         energy_j=float(e.effect_energy_j[n])) for n in names]
+        # deprecated parallel arrays, kept for one release (EnergyEstimate.msg)
         msg.effect_names = names
-        msg.effect_power_w = [e.effect_power_w.get(n, 0.0) for n in names]
-        msg.effect_energy_j = [e.effect_energy_j[n] for n in names]
+        msg.effect_power_w = [x.power_w for x in msg.effects]
+        msg.effect_energy_j = [x.energy_j for x in msg.effects]
         self.pub.publish(msg)
 
-    def publish_diagnostics(self) -> None:
+    def diagnostic_statuses(self) -> list[Any]:
         e = self.latest
         t_now = e.t if e else None
         statuses = []
@@ -198,7 +226,7 @@ class DynamicsNode(Node):
                                             what))
             else:
                 statuses.append(diag.status(f"dynamics: {key} input", diag.OK, "fresh"))
-        self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), *statuses))
+        return statuses
 
     def close(self) -> None:
         for t, speed in self.pairing.flush():  # what still waits for battery data is estimated without it

@@ -51,14 +51,18 @@ class StampPairing:
     def __init__(self, timeouts: dict[str, float], wait_s: float = 1.0,
                  tolerance_s: float = PAIRING_TOLERANCE_S, jump_s: float = JUMP_S) -> None:
         self.timeouts = dict(timeouts)
-        self.wait_s = wait_s
         self.tolerance_s = tolerance_s
         self.jump_s = jump_s
         self.history: dict[str, deque[tuple[float, Any]]] = {}
         self.pending: deque[tuple[float, Any]] = deque()
         self.last_ready_t: float | None = None  # stamp of the newest sample handed out
         self.rejected = 0
-        self._trigger_keep = max(TRIGGER_KEEP_S, wait_s + 2.0 * tolerance_s + 1.0)
+        self.set_wait(wait_s)
+
+    def set_wait(self, wait_s: float) -> None:
+        """How long a motor sample waits for its battery data (also at runtime: the next sample)."""
+        self.wait_s = wait_s
+        self._trigger_keep = max(TRIGGER_KEEP_S, wait_s + 2.0 * self.tolerance_s + 1.0)
 
     # -- inputs ------------------------------------------------------------------------------
     def add_input(self, key: str, t: float, msg: Any) -> list[tuple[float, Any]]:

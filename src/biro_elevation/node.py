@@ -1,11 +1,15 @@
 """Elevation node: thin rclpy glue over online.OnlineElevation (the pure core).
 
-Subscribes /biro/pressure (FluidPressure), /biro/ambient_temperature (Temperature), /biro/fix
-(NavSatFix), /biro/gnss (GnssStatus, pDOP), /biro/motor (MotorState, vehicle_speed_mps for the
-distance); publishes /biro/elevation (ElevationEstimate: altitude, slope = rise over run along
+Subscribes biro/pressure (FluidPressure), biro/ambient_temperature (Temperature), biro/fix
+(NavSatFix), biro/gnss (GnssStatus, pDOP), biro/motor (MotorState, vehicle_speed_mps for the
+distance); publishes biro/elevation (ElevationEstimate: altitude, slope = rise over run along
 travel, positive uphill, and their 1σ) after every fused barometer sample and at least at
-publish_rate_hz, and /diagnostics. Times are the messages' header stamps (bus time), so a replay
-at any rate gives the same estimates. Parameters: config/elevation.yaml (each documented there).
+publish_rate_hz, and /diagnostics (1 Hz, steady clock). Topic names are relative (under the
+node's namespace: /biro/... without one); /diagnostics is global. Times are the messages' header
+stamps (bus time), so a replay at any rate gives the same estimates. Parameters:
+config/elevation.yaml (each documented there). Rates, timeouts, frame_id and the fusion noise are
+tunable at runtime (the next message/step uses them); paths, the DEM cache, the queue depth and the
+prior are read-only.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ from biro_ros.params import declare
 # the node, i.e. after run_node owns SIGINT/SIGTERM, so an early Ctrl-C still shuts down cleanly.
 
 # FusionConfig field -> (description, min, max); every one becomes a parameter of the same name.
+# Tunable: the filter reads its FusionConfig at every step, so a change applies to the next sample
+# (the two held by a gate are copied into it as well); READ_ONLY_FUSION ones are not read live.
 FUSION_PARAMS: dict[str, tuple[str, float, float]] = {
     "sigma_baro_m": ("1σ of one barometric altitude sample, m", 0.001, 10.0),
     "baro_drift_m_per_sqrt_s": ("random walk of the barometer offset (weather), m/√s", 0.0, 10.0),
@@ -55,6 +61,10 @@ FUSION_PARAMS: dict[str, tuple[str, float, float]] = {
     "max_dt_s": ("longest gap that advances distance by speed x time, s", 0.01, 60.0),
     "frozen_baro_s": ("identical pressure readings this long = frozen barometer, s", 0.1, 600.0),
     "track_margin_m": ("GNSS fix farther than wheel distance + this from the last = a jump, m", 1.0, 10000.0),
+}
+READ_ONLY_FUSION = {
+    "init_alt_std_m",  # the prior: read when the filter starts (or restarts after a clock jump)
+    "sigma_accel_slope", "accel_window_s", "accel_min_speed_mps",  # ride files only: no accelerometer live
 }
 
 
@@ -93,7 +103,6 @@ class ElevationNode(Node):
                 self.get_logger().error(f"parameter 'profile_gpx': {exc}; running without it")
         to = Timeouts(p["baro_timeout_s"], p["fix_timeout_s"], p["motor_timeout_s"], p["source_window_s"])
         self.core = OnlineElevation(cfg, dem, to, profile=tracker)
-        from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import FluidPressure, NavSatFix, NavSatStatus, Temperature
 
         from biro_interfaces.msg import ElevationEstimate, GnssStatus, MotorState
@@ -101,19 +110,18 @@ class ElevationNode(Node):
         self.Est = ElevationEstimate
         self.no_fix = NavSatStatus.STATUS_NO_FIX
         qos = QoSProfile(depth=p["queue_depth"], reliability=ReliabilityPolicy.RELIABLE)
-        self.pub = self.create_publisher(ElevationEstimate, "/biro/elevation", qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(FluidPressure, "/biro/pressure", self._on_pressure, qos)
-        self.create_subscription(Temperature, "/biro/ambient_temperature", self._on_temperature, qos)
-        self.create_subscription(NavSatFix, "/biro/fix", self._on_fix, qos)
-        self.create_subscription(GnssStatus, "/biro/gnss", self._on_gnss, qos)
-        self.create_subscription(MotorState, "/biro/motor", self._on_motor, qos)
+        self.pub = self.create_publisher(ElevationEstimate, "biro/elevation", qos)
+        self.create_subscription(FluidPressure, "biro/pressure", self._on_pressure, qos)
+        self.create_subscription(Temperature, "biro/ambient_temperature", self._on_temperature, qos)
+        self.create_subscription(NavSatFix, "biro/fix", self._on_fix, qos)
+        self.create_subscription(GnssStatus, "biro/gnss", self._on_gnss, qos)
+        self.create_subscription(MotorState, "biro/motor", self._on_motor, qos)
         self.period = 1.0 / p["publish_rate_hz"]
         self.last_pub_wall = 0.0
         self.last_msg_wall = time.monotonic()
         self.published = 0
-        self.create_timer(self.period, self._tick)
-        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
+        self.tick_timer = self.create_timer(self.period, self._tick)
+        self.diagnostics = diag.DiagnosticsPublisher(self, self._diagnostic_statuses, p["diagnostics_period_s"])
         self.get_logger().info(
             f"dem_dir={p['dem_dir'] or '-'} ({len(dem.entries) if dem else 0} tiles), "
             f"publish_rate_hz={p['publish_rate_hz']:g}"
@@ -121,7 +129,20 @@ class ElevationNode(Node):
 
     def _declare_parameters(self) -> dict[str, Any]:
         d = declare
-        p = {
+        p: dict[str, Any] = {}
+
+        def live(name: str, apply: Any = None) -> Any:
+            """on_change for a tunable parameter: store it in self.p, then apply it to what reads it."""
+            def on_change(value: Any) -> None:
+                p[name] = value
+                if apply is not None:
+                    apply(value)
+            return on_change
+
+        def timeout(name: str, field: str) -> Any:
+            return live(name, lambda v: setattr(self.core.to, field, v))  # online.Timeouts, read per check
+
+        p |= {
             "dem_dir": d(self, "dem_dir", "", "folder of SRTM .hgt/.hgt.zip and GeoTIFF tiles; empty: no DEM"),
             "profile_gpx": d(
                 self, "profile_gpx", "", "an outside elevation profile (route planner GPX with <ele>); empty: none"
@@ -141,9 +162,11 @@ class ElevationNode(Node):
                 "least /biro/elevation rate (it is also published on every fused baro sample)",
                 min_value=1.0,
                 max_value=200.0,
+                on_change=live("publish_rate_hz", self._set_publish_rate),
             ),
             "diagnostics_period_s": d(
-                self, "diagnostics_period_s", 1.0, "/diagnostics period, s", min_value=0.1, max_value=60.0
+                self, "diagnostics_period_s", 1.0, "/diagnostics period (steady clock), s", min_value=0.1,
+                max_value=60.0, on_change=live("diagnostics_period_s", lambda v: self.diagnostics.set_period(v)),
             ),
             "baro_timeout_s": d(
                 self,
@@ -152,9 +175,11 @@ class ElevationNode(Node):
                 "no pressure for this long: barometer lost, s",
                 min_value=0.05,
                 max_value=600.0,
+                on_change=timeout("baro_timeout_s", "baro_s"),
             ),
             "fix_timeout_s": d(
-                self, "fix_timeout_s", 3.0, "no NavSatFix for this long: GNSS lost, s", min_value=0.1, max_value=600.0
+                self, "fix_timeout_s", 3.0, "no NavSatFix for this long: GNSS lost, s", min_value=0.1, max_value=600.0,
+                on_change=timeout("fix_timeout_s", "fix_s"),
             ),
             "motor_timeout_s": d(
                 self,
@@ -163,6 +188,7 @@ class ElevationNode(Node):
                 "no MotorState for this long: odometry lost, s",
                 min_value=0.01,
                 max_value=600.0,
+                on_change=timeout("motor_timeout_s", "motor_s"),
             ),
             "source_window_s": d(
                 self,
@@ -171,8 +197,10 @@ class ElevationNode(Node):
                 "a source counts in the `sources` bitmask if fused this recently, s",
                 min_value=0.1,
                 max_value=600.0,
+                on_change=timeout("source_window_s", "source_window_s"),
             ),
-            "frame_id": d(self, "frame_id", "base_link", "header frame_id of /biro/elevation"),
+            "frame_id": d(self, "frame_id", "base_link", "header frame_id of biro/elevation (the next message's)",
+                          on_change=live("frame_id")),
             "queue_depth": d(
                 self, "queue_depth", 100, "subscription/publisher queue depth (reliable)", min_value=1, max_value=10000
             ),
@@ -182,8 +210,25 @@ class ElevationNode(Node):
         defaults = FusionConfig()
         for name, (desc, lo, hi) in FUSION_PARAMS.items():
             default = getattr(defaults, name)
-            p[name] = d(self, name, default, desc, min_value=lo, max_value=hi)
+            change = None if name in READ_ONLY_FUSION else live(name, lambda v, n=name: self._set_fusion(n, v))
+            p[name] = d(self, name, default, desc, min_value=lo, max_value=hi, on_change=change)
         return p
+
+    # ---- runtime parameter changes (validated by biro_ros.params before they get here) ------------
+    def _set_publish_rate(self, rate_hz: float) -> None:
+        """A new least rate: the tick timer is recreated with the new period."""
+        self.period = 1.0 / rate_hz
+        self.destroy_timer(self.tick_timer)
+        self.tick_timer = self.create_timer(self.period, self._tick)
+
+    def _set_fusion(self, name: str, value: Any) -> None:
+        """The filter, its step and the DEM sampler share one FusionConfig and read it per sample;
+        the two gates copy their threshold at construction, so they get it too."""
+        setattr(self.core.cfg, name, value)
+        if name == "frozen_baro_s":
+            self.core.step.baro.frozen_s = value
+        elif name == "track_margin_m":
+            self.core.step.track.margin_m = value
 
     # ---- callbacks: convert and hand over -------------------------------------------------------
     def _seen(self) -> None:
@@ -236,7 +281,7 @@ class ElevationNode(Node):
         if time.monotonic() - self.last_pub_wall >= 0.9 * self.period:
             self._publish()
 
-    def _publish_diagnostics(self) -> None:
+    def _diagnostic_statuses(self) -> list[Any]:
         # bus time runs on while nothing arrives, as wall time does (live); a stopped replay times out
         t = self.core.t_latest + (time.monotonic() - self.last_msg_wall)
         statuses = [
@@ -259,7 +304,7 @@ class ElevationNode(Node):
                 hardware_id="biro_elevation",
             )
         )
-        self.diag_pub.publish(diag.array(self.get_clock().now().to_msg(), *statuses))
+        return statuses
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -49,6 +49,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RentalInfo.msg"
   "msg/ElevationEstimate.msg"
   "msg/EnergyEstimate.msg"
+  "msg/EffectEnergy.msg"
   "msg/Advice.msg"
   "msg/Range.msg"
   DEPENDENCIES std_msgs builtin_interfaces

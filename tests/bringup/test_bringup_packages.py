@@ -22,7 +22,8 @@ def test_package_xml(name: str) -> None:
     if name == "biro_interfaces":
         assert [g.name for g in pkg.member_of_groups] == ["rosidl_interface_packages"]
         msgs = sorted(p.stem for p in (SRC / name / "msg").glob("*.msg"))
-        assert msgs == ["Advice", "ElevationEstimate", "EnergyEstimate", "GnssStatus", "MotorState", "RentalInfo"]
+        assert msgs == ["Advice", "EffectEnergy", "ElevationEstimate", "EnergyEstimate", "GnssStatus", "MotorState",
+                        "Range", "RentalInfo"]
         cmake = (SRC / name / "CMakeLists.txt").read_text()
         assert all(f'"msg/{m}.msg"' in cmake for m in msgs)
 
