@@ -37,13 +37,17 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--route", metavar="ROUTE.csv",
                         help="route file (contract §8): the mpc node advises along it (/biro/advice); without "
                         "it no advice is published")
+    parser.add_argument("--namespace", metavar="NS", default=None,
+                        help="put every node and topic under /NS (e.g. /car2/biro/energy); /diagnostics and /clock "
+                        "stay global, so two graphs share a ROS domain without mixing (default: the graph's "
+                        "'namespace:', else none)")
     parser.add_argument("--graph", metavar="FILE", default=None,
                         help="launch YAML listing the nodes (default: biro_bringup/config/graph.yaml)")
 
 
 def run_launch(args: argparse.Namespace) -> int:
     """Check every file the graph would read, then start it: a bad input is refused before any node runs."""
-    from biro_bringup.launcher import DEFAULT_GRAPH, launch
+    from biro_bringup.launcher import DEFAULT_GRAPH, check_namespace, launch
 
     for opt, path in (("--params", args.params), ("--graph", args.graph)):
         if path is not None:
@@ -52,8 +56,10 @@ def run_launch(args: argparse.Namespace) -> int:
         check_replay_source(args.replay)
     if args.route is not None:
         read_route(args.route)  # a route with no usable rows is refused here, before any node starts
+    if args.namespace is not None:
+        check_namespace(args.namespace, "--namespace")  # refused in one line before any node starts
     return launch(graph=args.graph or DEFAULT_GRAPH, params=args.params, replay=args.replay, rate=args.rate,
-                  record=args.record, route=args.route)
+                  record=args.record, route=args.route, namespace=args.namespace)
 
 
 CSV_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".txt")

@@ -19,11 +19,18 @@ node's own file applies (on the car /var/lib/biro, see dynamics.yaml); in a repl
 points it to a file of this run (`<record>/run_state_<UTC time>/<node>_state.json`, or the
 temporary folder without --record), so a replay never reads the car's or another run's state,
 unless the --params file names that parameter for the node itself.
+
+Namespace (`namespace:` in the graph YAML, `biro launch --namespace NS`, which wins): every node
+runs with `-r __ns:=/NS`, so its relative topics (`biro/energy`) become `/NS/biro/energy` while
+/diagnostics and /clock stay global; the parameter files' node keys (`dynamics:`) are rewritten to
+the node's full name (`/NS/dynamics:`), which is what rcl matches for a namespaced node. Two
+graphs under different namespaces share a ROS domain without mixing.
 """
 
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import importlib.util
 import os
 import shutil
@@ -40,6 +47,7 @@ from typing import Any
 import yaml
 
 from biro_core.errors import BiroInputError, printable, read_utf8
+from biro_ros.noderunner import block_stop_signals
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 DEFAULT_GRAPH = CONFIG_DIR / "graph.yaml"
@@ -61,9 +69,12 @@ class NodeSpec:
     role: str = ""
     ready: str = "started"  # replay waits for: "started" (in the ROS graph) or "subscribed" (has subscriptions)
     run_state: str = ""  # parameter naming the node's state file; a replay sets it to a file of its own run
+    namespace: str = ""  # "" (the root, /) or "car2": the node runs as /car2/NAME
 
     def command(self, python: str = sys.executable) -> list[str]:
         cmd = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
+        if self.namespace:
+            cmd += ["-r", f"__ns:=/{self.namespace}"]
         for p in self.params:
             cmd += ["--params-file", str(p)]
         for src, dst in self.remaps.items():
@@ -83,14 +94,15 @@ class GraphConfig:
     domain_id: int | None = None
     max_restarts: int = 3
     window_s: float = 60.0
-    backoff_s: float = 1.0
-    backoff_max_s: float = 10.0
+    backoff_s: float = 0.5
+    backoff_max_s: float = 2.0
     drain_s: float = 1.0
     sigint_timeout_s: float = 5.0
     sigterm_timeout_s: float = 3.0
     startup_timeout_s: float = 30.0
     replay_start_delay_s: float = 3.0
     source: Path | None = None
+    namespace: str = ""  # every node under /NAMESPACE ("" = the root)
 
 
 def _ros_value(value: Any) -> str:
@@ -119,6 +131,24 @@ def _num(section: dict, key: str, default: float, where: str, lo: float = 0.0) -
     return float(value)
 
 
+def check_namespace(text: str | None, where: str) -> str:
+    """A ROS namespace as `biro launch` takes it: '' / None (the root) or 'car2', 'fleet/car2'
+    (a leading '/' is allowed); returns it without slashes at the ends; refuses anything rcl would."""
+    if text is None:
+        return ""
+    if not isinstance(text, str):
+        raise BiroInputError(f"{where}: namespace must be a string like 'car2', got {text!r}")
+    ns = text.strip("/")
+    if not ns:
+        return ""
+    for token in ns.split("/"):
+        if not token or not (token[0].isalpha() or token[0] == "_") or not all(
+                c.isascii() and (c.isalnum() or c == "_") for c in token):
+            raise BiroInputError(f"{where}: {printable(text, limit=80)!s} is not a ROS namespace (letters, digits, "
+                                 "'_', separated by '/', each part starting with a letter or '_')")
+    return ns
+
+
 def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -> GraphConfig:
     """Read and check a launch YAML; `override` (the biro_launch section of --params) wins."""
     path = Path(path)
@@ -130,7 +160,7 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
             data[key] = {**data[key], **value}
         else:
             data[key] = value
-    unknown = set(data) - {"ros", "restart", "shutdown", "nodes"}
+    unknown = set(data) - {"ros", "restart", "shutdown", "nodes", "namespace"}
     if unknown:
         raise BiroInputError(f"{path}: unknown section(s) {sorted(unknown)}")
     ros = data.get("ros") or {}
@@ -196,14 +226,15 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         nodes=nodes, discovery_range=rng, static_peers=[str(p) for p in peers], domain_id=domain,
         max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
         window_s=_num(restart, "window_s", 60.0, f"{path}: restart"),
-        backoff_s=_num(restart, "backoff_s", 1.0, f"{path}: restart"),
-        backoff_max_s=_num(restart, "backoff_max_s", 10.0, f"{path}: restart"),
+        backoff_s=_num(restart, "backoff_s", 0.5, f"{path}: restart"),
+        backoff_max_s=_num(restart, "backoff_max_s", 2.0, f"{path}: restart"),
         drain_s=_num(shutdown, "drain_s", 1.0, f"{path}: shutdown"),
         sigint_timeout_s=_num(shutdown, "sigint_timeout_s", 5.0, f"{path}: shutdown"),
         sigterm_timeout_s=_num(shutdown, "sigterm_timeout_s", 3.0, f"{path}: shutdown"),
         startup_timeout_s=_num(restart, "startup_timeout_s", 30.0, f"{path}: restart"),
         replay_start_delay_s=_num(restart, "replay_start_delay_s", 3.0, f"{path}: restart"),
         source=path,
+        namespace=check_namespace(data.get("namespace"), f"{path}: namespace"),
     )
 
 
@@ -228,16 +259,34 @@ def split_params_file(path: str | Path, workdir: Path) -> tuple[Path | None, dic
     return out, launch
 
 
-def _explicit_params(params_file: Path | None, node: str) -> set[str]:
+def _explicit_params(params_file: Path | None, node: str, namespace: str = "") -> set[str]:
     """Parameters that a --params file (as split_params_file wrote it) sets for `node` or `/**`."""
     if params_file is None:
         return set()
     data = yaml.safe_load(params_file.read_text()) or {}
     names: set[str] = set()
+    keys = {node, "**", f"**/{node}"} | ({f"{namespace}/{node}", f"{namespace}/**"} if namespace else set())
     for key, value in data.items():
-        if str(key).lstrip("/") in (node, "**"):
+        if str(key).lstrip("/") in keys:
             names |= set((value or {}).get("ros__parameters") or {})
     return names
+
+
+def namespaced_params_file(path: Path, namespace: str, workdir: Path) -> Path:
+    """A copy of a parameter file for nodes under /NAMESPACE: rcl matches a namespaced node only by
+    its full name (or a wildcard), so a plain `dynamics:` key becomes `/NAMESPACE/dynamics:`; keys
+    that already start with '/' (`/**`, full names) are kept. Unchanged without a namespace."""
+    if not namespace:
+        return path
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        return path
+    out = {(k if str(k).startswith("/") else f"/{namespace}/{k}"): v for k, v in data.items()}
+    tag = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:10]  # one copy per file and namespace
+    target = workdir / "params" / namespace.replace("/", "_") / f"{tag}_{path.name}"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(yaml.safe_dump(out, sort_keys=False))
+    return target
 
 
 def is_bag(path: Path) -> bool:
@@ -263,14 +312,17 @@ def plan(
     route: str | Path | None = None,
     params_override: Path | None = None,
     state_dir: Path | None = None,
+    namespace: str | None = None,
     available: Callable[[str], bool] = module_available,
     warn: Callable[[str], None] = print,
 ) -> list[NodeSpec]:
     """The processes to start for this command line (pure apart from `available`). In a replay,
     every node's `run_state` parameter points into `state_dir` (when given). A `route_consumer` node
-    (the mpc advice) runs only with a route (`--route`), which it gets as its `route` parameter."""
+    (the mpc advice) runs only with a route (`--route`), which it gets as its `route` parameter.
+    `namespace` (--namespace) wins over the graph's `namespace:`; every node runs under it."""
     if not rate > 0 or rate != rate:
         raise BiroInputError(f"--rate must be > 0, got {rate}")
+    ns = config.namespace if namespace is None else check_namespace(namespace, "--namespace")
     mode = "live"
     replay_path = None
     if replay is not None:
@@ -280,7 +332,8 @@ def plan(
         mode = "bag" if is_bag(replay_path) else "log"
     out: list[NodeSpec] = []
     for spec in config.nodes:
-        s = replace(spec, params=list(spec.params), remaps=dict(spec.remaps), overrides=dict(spec.overrides))
+        s = replace(spec, params=list(spec.params), remaps=dict(spec.remaps), overrides=dict(spec.overrides),
+                    namespace=ns)
         if params_override is not None:
             s.params.append(params_override)
         if s.role == "recorder":
@@ -338,11 +391,13 @@ def child_environment(config: GraphConfig, log_dir: Path, base: dict[str, str] |
 
 
 def _set_pdeathsig() -> None:
-    """In the child: get SIGTERM when the launcher dies, whatever killed it (Linux)."""
+    """In the child: get SIGTERM when the launcher dies, whatever killed it (Linux); SIGINT/SIGTERM
+    stay pending until the node's run_node handles them (startup safe against a signal at any moment)."""
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except OSError:
         pass
+    block_stop_signals()
 
 
 @dataclass
@@ -389,7 +444,7 @@ class Supervisor:
             if c not in sources:
                 self._spawn(c)
                 self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module}")
-        others = {c.spec.name: c.spec.ready for c in self.children if c not in sources}
+        others = {(c.spec.name, c.spec.namespace): c.spec.ready for c in self.children if c not in sources}
         if sources and others and self.diag is not None:
             t0 = time.monotonic()
             missing = self.diag.wait_for_nodes(others, self.config.startup_timeout_s,
@@ -525,51 +580,91 @@ def _describe_exit(code: int) -> str:
 
 
 class LaunchDiagnostics:
-    """Publishes the launcher's view of every node on /diagnostics (optional: needs rclpy)."""
+    """Publishes the launcher's view of every node on /diagnostics (optional: needs rclpy).
 
-    def __init__(self) -> None:
+    One clock with the graph: live, arrays are stamped with wall time (ROS time); in a replay
+    (`replay=True`) with the ride time of the latest /clock, which the launcher reads itself. Before
+    the first /clock nothing is published; the events of that time are kept (the last
+    MAX_HELD_EVENTS) and go out with the first stamped array. Status names carry the namespace."""
+
+    MAX_HELD_EVENTS = 50
+
+    def __init__(self, namespace: str = "", replay: bool = False) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
         self._ctx = Context()
         rclpy.init(args=[], context=self._ctx, signal_handler_options=SignalHandlerOptions.NO)
-        self._node = rclpy.create_node("biro_launch", context=self._ctx)
+        self._node = rclpy.create_node("biro_launch", context=self._ctx, namespace=f"/{namespace}" if namespace
+                                       else None)
+        self._prefix = f"{namespace}/" if namespace else ""
         self._pub = self._node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._replay = replay
+        self._clock: Any = None  # builtin_interfaces/Time of the latest /clock (replay)
+        self._held: list[tuple[str, int]] = []
+        self._executor = None
+        if replay:
+            from rosgraph_msgs.msg import Clock
+
+            self._node.create_subscription(Clock, "/clock", self._on_clock, 10)
+            self._executor = SingleThreadedExecutor(context=self._ctx)
+            self._executor.add_node(self._node)
+
+    def _on_clock(self, msg: Any) -> None:
+        self._clock = msg.clock
+
+    def _stamp(self) -> Any:
+        """The stamp for an array now (None: no ride time yet in a replay)."""
+        if not self._replay:
+            return self._node.get_clock().now().to_msg()
+        for _ in range(20):  # take what /clock has delivered (the launcher does not spin otherwise)
+            self._executor.spin_once(timeout_sec=0.0)
+        return self._clock
 
     def _publish(self, children: Sequence[Child], event: str = "", level: int = 0) -> None:
         from biro_ros.diagnostics import array, status
 
+        stamp = self._stamp()
+        if stamp is None:
+            if event:
+                self._held = [*self._held, (event, level)][-self.MAX_HELD_EVENTS:]
+            return
         levels = {"running": 0, "done": 0, "restarting": 1, "exited": 1, "failed": 2, "starting": 0}
         sts = []
         for c in children:
             lvl = levels.get(c.state, 1)
             if c.state == "exited" and not c.spec.required:
                 lvl = 1
-            sts.append(status(f"biro_launch: {c.spec.name}", lvl, c.state, {
+            sts.append(status(f"{self._prefix}biro_launch: {c.spec.name}", lvl, c.state, {
                 "module": c.spec.module, "pid": c.proc.pid if c.proc else "", "required": c.spec.required,
                 "restarts": len(c.restarts), "last_exit_code": "" if c.last_code is None else c.last_code}))
-        if event:
-            sts.append(status("biro_launch", level, event))
-        self._pub.publish(array(self._node.get_clock().now().to_msg(), *sts))
+        held, self._held = self._held, []
+        for text, lvl in [*held, *([(event, level)] if event else [])]:
+            sts.append(status(f"{self._prefix}biro_launch", lvl, text))
+        self._pub.publish(array(stamp, *sts))
 
-    def wait_for_nodes(self, ready: dict[str, str], timeout_s: float, alive: Callable[[], bool]) -> list[str]:
-        """Wait until every node is ready: in the ROS graph ("started") or also subscribed to a
-        topic of ours ("subscribed": a node shows up before its __init__ has created its
-        subscriptions, and what is published before they match is lost). Returns the nodes not
-        ready at the timeout (or as soon as a child died: the supervisor handles that)."""
+    def wait_for_nodes(self, ready: dict[tuple[str, str], str], timeout_s: float,
+                       alive: Callable[[], bool]) -> list[str]:
+        """Wait until every node ((name, namespace) -> how) is ready: in the ROS graph ("started")
+        or also subscribed to a topic of ours ("subscribed": a node shows up before its __init__ has
+        created its subscriptions, and what is published before they match is lost). A node of the
+        same name in another namespace (another graph in the domain) does not count. Returns the
+        nodes not ready at the timeout (or as soon as a child died: the supervisor handles that)."""
         deadline = time.monotonic() + timeout_s
         system = {"/clock", "/parameter_events", "/rosout"}
         while True:
-            nodes = dict(self._node.get_node_names_and_namespaces())
+            present = set(self._node.get_node_names_and_namespaces())
             missing = []
-            for name, how in ready.items():
-                if name not in nodes:
+            for (name, namespace), how in ready.items():
+                full_ns = f"/{namespace}" if namespace else "/"
+                if (name, full_ns) not in present:
                     missing.append(name)
                 elif how == "subscribed":
                     try:
-                        subs = self._node.get_subscriber_names_and_types_by_node(name, nodes[name])
+                        subs = self._node.get_subscriber_names_and_types_by_node(name, full_ns)
                     except Exception:
                         subs = []
                     if not any(topic not in system for topic, _types in subs):
@@ -587,6 +682,8 @@ class LaunchDiagnostics:
     def close(self) -> None:
         from rclpy.duration import Duration
 
+        if self._executor is not None:
+            self._executor.shutdown(timeout_sec=0.5)
         try:  # let the last events (e.g. "giving up") reach their subscribers before leaving
             self._pub.wait_for_all_acked(Duration(seconds=1.0))
         except Exception:
@@ -606,6 +703,7 @@ def launch(
     diagnostics: bool = True,
     out: Callable[[str], None] | None = None,
     state_dir: str | Path | None = None,
+    namespace: str | None = None,
 ) -> int:
     """Run the graph until SIGINT/SIGTERM or the end of the replay; return the exit code.
 
@@ -632,10 +730,11 @@ def launch(
             state_dir = (Path(record) / time.strftime("run_state_%Y%m%dT%H%M%S", time.gmtime())) if record \
                 else workdir
         specs = plan(config, replay=replay, rate=rate, record=record, route=route, params_override=override_file,
-                     state_dir=state_dir, warn=out or (lambda t: print(t, flush=True)))
+                     state_dir=state_dir, namespace=namespace, warn=out or (lambda t: print(t, flush=True)))
         for spec in specs:  # a state file the user's --params names explicitly is kept
-            if spec.run_state and spec.run_state in _explicit_params(override_file, spec.name):
+            if spec.run_state and spec.run_state in _explicit_params(override_file, spec.name, spec.namespace):
                 spec.overrides.pop(spec.run_state, None)
+            spec.params = [namespaced_params_file(f, spec.namespace, workdir) for f in spec.params]
         if state_dir is not None and any(s.run_state and s.run_state in s.overrides for s in specs):
             Path(state_dir).mkdir(parents=True, exist_ok=True)
         log_dir = Path(os.environ["ROS_LOG_DIR"]) if os.environ.get("ROS_LOG_DIR") else (
@@ -649,11 +748,13 @@ def launch(
             os.environ["ROS_STATIC_PEERS"] = env["ROS_STATIC_PEERS"]
         if diagnostics:
             try:
-                diag = LaunchDiagnostics()
+                diag = LaunchDiagnostics(specs[0].namespace, replay=replay is not None)
             except Exception as exc:  # rclpy missing or broken: supervise anyway
                 print(f"[biro launch] no /diagnostics from the launcher: {exc}", file=sys.stderr)
         sup = Supervisor(config, specs, env, out=out, diagnostics=diag)
         mode = "live" if replay is None else f"replaying {replay} at {rate:g}x"
+        if specs[0].namespace:
+            mode += f", namespace /{specs[0].namespace}"
         sup.report(f"{mode}; DDS discovery {config.discovery_range}, domain {env['ROS_DOMAIN_ID']}, "
                    f"logs in {log_dir}")
         return sup.run()

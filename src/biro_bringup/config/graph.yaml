@@ -4,6 +4,10 @@
 # a warning (the graph is built by several people in parallel).
 # `run_state: PARAM` names a node's state-file parameter: live, the node's file applies; in a
 # replay the launcher sets PARAM to a file of that run, so no replay reads another run's state.
+# Every node and its relative topics (biro/...) under /NAMESPACE, e.g. car2 -> /car2/biro/energy;
+# /diagnostics and /clock stay global. "" = none (/biro/...). `biro launch --namespace NS` wins.
+namespace: ""
+
 ros:
   # DDS discovery stays on this machine by default: a carsharing car is online. Widen on purpose
   # only (e.g. SUBNET to watch the car from a laptop on the same network), see docs/ros.md.
@@ -14,8 +18,8 @@ ros:
 restart:                              # for required nodes that die
   max_restarts: 3                     # within window_s; one more death stops the graph (exit 1)
   window_s: 60
-  backoff_s: 1.0                      # doubled after each restart, capped at backoff_max_s
-  backoff_max_s: 10.0
+  backoff_s: 0.5                      # doubled after each restart, capped at backoff_max_s (0.5, 1, 2 s:
+  backoff_max_s: 2.0                  #   a killed node is back within 3 s; a crash loop still ends)
   startup_timeout_s: 30.0             # replay: wait this long for the nodes before starting the source
   replay_start_delay_s: 3.0           # replay: the source then waits this long (DDS endpoint matching)
 
@@ -54,6 +58,14 @@ nodes:
   - name: mpc
     module: biro_mpc.node               # eco-driving advice on /biro/advice (docs/mpc.md)
     required: false                     # advice is a service to the driver: the graph estimates without it
+    role: route_consumer                # started only with --route ROUTE.csv, which it gets as `route`
+  - name: predictor
+    module: biro_predictor.node         # the ride's energy and range on biro/range (docs/predict.md)
+    # history (past rides: files or folders, ':'-separated; '' = physics-only) comes with --params FILE:
+    #   predictor: {ros__parameters: {history: "/data/rides"}}
+    ready: subscribed                   # it learns from the history before it subscribes: the replay waits
+    run_state: state_file               # replay: this run's own file, never the car's
+    required: false                     # a service to the driver: the graph estimates without it
     role: route_consumer                # started only with --route ROUTE.csv, which it gets as `route`
   - name: bag_player
     module: biro_bringup.player
