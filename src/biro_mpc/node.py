@@ -1,9 +1,10 @@
 """biro_mpc: the `mpc` node publishes eco-driving advice on /biro/advice (contract §7), thin rclpy glue
 over `biro_core.mpc.advisor.Advisor`.
 
-Subscribes /biro/motor (MotorState: speed, the bus clock) and /biro/battery (BatteryState: SOC as
-`percentage`, 0..1). The distance along the route is the integral of the motor speed over bus time
-(trapezoid, as the car's odometer). With a route (parameter `route`, given by `biro launch --route`)
+Subscribes biro/motor (MotorState: speed, the bus clock) and biro/battery (BatteryState: SOC as
+`percentage`, 0..1); the names are relative, so `biro launch --namespace NS` moves them under /NS.
+The distance along the route is the integral of the motor speed over bus time (trapezoid, as the car's
+odometer). With a route (parameter `route`, given by `biro launch --route`)
 it publishes Advice at `rate_hz` of bus time (so a 10x replay still gives `rate_hz` advices per ride
 second); without one it publishes none and says so on /diagnostics. /diagnostics (1 Hz, steady clock):
 solve time (median, p99), failures (solver gave no plan within `budget_ms`: the last plan shifted was
@@ -17,7 +18,6 @@ import sys
 from typing import Any
 
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -39,6 +39,7 @@ class MpcNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("mpc", **kwargs)
+        # read-only: they build the controller at start; tunable: the advice rate and the solve budget
         profile = declare(self, "profile", "biro", "vehicle profile: a bundled name or a YAML path")
         route = declare(self, "route", "", "route file (contract §8); '' = no route, no advice")
         mode = declare(self, "mode", "eco", "eco: least energy within the band; track: follow the route's speed",
@@ -48,9 +49,10 @@ class MpcNode(Node):
         dt = declare(self, "dt_s", 0.2, "control step of the plan, s", min_value=0.05, max_value=1.0)
         band = declare(self, "band_kmh", 3.0, "eco: allowed deviation from the route's speed, km/h",
                        min_value=0.1, max_value=30.0)
-        self.rate = declare(self, "rate_hz", 5.0, "advice per second of bus time", min_value=0.5, max_value=50.0)
+        self.rate = declare(self, "rate_hz", 5.0, "advice per second of bus time", min_value=0.5, max_value=50.0,
+                            on_change=lambda v: setattr(self, "rate", v))
         budget = declare(self, "budget_ms", 100.0, "a solve longer than this is a failure (fallback)",
-                         min_value=1.0, max_value=5000.0)
+                         min_value=1.0, max_value=5000.0, on_change=self._set_budget)
         self.advisor: Advisor | None = None
         self.no_route = "no route: no advice (biro launch --route ROUTE.csv)"
         if route:
@@ -69,7 +71,6 @@ class MpcNode(Node):
         self.frames = 0  # motor frames taken
         self.last_reason = ""
 
-        from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import BatteryState
 
         from biro_interfaces.msg import Advice, MotorState
@@ -77,11 +78,15 @@ class MpcNode(Node):
         self.Advice = Advice
         # deep queue: a 10x replay on a busy machine delivers bursts; a dropped frame is a lost advice instant
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(MotorState, "/biro/motor", self.on_motor, qos)
-        self.create_subscription(BatteryState, "/biro/battery", self.on_battery, qos)
-        self.pub = self.create_publisher(Advice, "/biro/advice", 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # relative names: under the graph's namespace (biro launch --namespace)
+        self.create_subscription(MotorState, "biro/motor", self.on_motor, qos)
+        self.create_subscription(BatteryState, "biro/battery", self.on_battery, qos)
+        self.pub = self.create_publisher(Advice, "biro/advice", 10)
+        self.diagnostics = diag.DiagnosticsPublisher(self, self.statuses)
+
+    def _set_budget(self, budget_ms: float) -> None:
+        if self.advisor is not None:
+            self.advisor.budget_s = budget_ms / 1000.0
 
     def on_battery(self, msg: Any) -> None:
         if 0.0 <= msg.percentage <= 1.0:
@@ -124,11 +129,9 @@ class MpcNode(Node):
         self.pub.publish(msg)
         self.published += 1
 
-    def publish_diagnostics(self) -> None:
-        now = self.get_clock().now().to_msg()
+    def statuses(self) -> list:
         if self.advisor is None:
-            self.diag_pub.publish(diag.array(now, diag.status("mpc: advice", diag.WARN, self.no_route)))
-            return
+            return [diag.status("mpc: advice", diag.WARN, self.no_route)]
         st = self.advisor.stats
         ms = np.asarray(st.solve_ms) if st.solve_ms else np.zeros(1)
         values = {"advices": self.published, "failures": st.failures, "solve_ms_median": float(np.median(ms)),
@@ -137,7 +140,7 @@ class MpcNode(Node):
         text = "advising" if not st.failures else f"{st.failures} failed solves (last: {self.last_reason})"
         if not self.published:
             level, text = diag.WARN, "route loaded, waiting for /biro/motor"
-        self.diag_pub.publish(diag.array(now, diag.status("mpc: advice", level, text, values)))
+        return [diag.status("mpc: advice", level, text, values)]
 
 
 def main(argv: list[str] | None = None) -> int:

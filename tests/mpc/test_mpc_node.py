@@ -27,9 +27,9 @@ def _drive(ros_context, spin_until, params, seconds: float):
     node = MpcNode(context=ros_context, parameter_overrides=params)
     feeder = Node("feeder", context=ros_context)
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-    pub = feeder.create_publisher(MotorState, "/biro/motor", qos)
+    pub = feeder.create_publisher(MotorState, "biro/motor", qos)
     got, diags = [], []
-    feeder.create_subscription(Advice, "/biro/advice", got.append, 10)
+    feeder.create_subscription(Advice, "biro/advice", got.append, 10)
     feeder.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)
@@ -88,3 +88,23 @@ def test_solves_over_budget_give_the_fallback_and_a_diagnostic(ros_context, spin
     assert node.advisor.stats.failures == len(got)
     status = diags[-1].status[0]
     assert status.level == bytes([1]) and "failed solves" in status.message and "budget" in status.message
+
+
+def test_rate_and_budget_are_tunable_the_route_is_not(ros_context, tmp_path, route_text):
+    from rclpy.parameter import Parameter
+
+    from biro_mpc.node import MpcNode
+    from biro_ros.params import tunable
+
+    route = tmp_path / "route.csv"
+    route.write_text(route_text, encoding="utf-8")
+    node = MpcNode(context=ros_context, parameter_overrides=[Parameter("route", value=str(route))])
+    try:
+        assert sorted(tunable(node)) == ["budget_ms", "rate_hz"]
+        assert node.set_parameters([Parameter("budget_ms", value=250.0)])[0].successful
+        assert node.advisor.budget_s == 0.25
+        assert not node.set_parameters([Parameter("rate_hz", value=500.0)])[0].successful  # outside its range
+        assert node.rate == 5.0
+        assert not node.set_parameters([Parameter("route", value="")])[0].successful  # read-only
+    finally:
+        node.destroy_node()

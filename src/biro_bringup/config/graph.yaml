@@ -67,6 +67,12 @@ nodes:
     run_state: state_file               # replay: this run's own file, never the car's
     required: false                     # a service to the driver: the graph estimates without it
     role: route_consumer                # started only with --route ROUTE.csv, which it gets as `route`
+  - name: view
+    module: biro_bringup.view           # live view: Foxglove WebSocket server (docs/view.md)
+    params: view.yaml                   # host 127.0.0.1 (this machine only), port 8765
+    required: false                     # a viewer is a service: the graph estimates without it
+    ready: subscribed                   # a replay starts once it is subscribed (the first seconds are seen too)
+    role: view                          # started only with --view
   - name: bag_player
     module: biro_bringup.player
     params: player.yaml

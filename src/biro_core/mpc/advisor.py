@@ -18,7 +18,7 @@ import numpy as np
 
 from biro_core.cycles import PAPER_DRIVING, Cycle, speed_profile_over_distance
 from biro_core.model import Model
-from biro_core.mpc.eco import EcoMpc
+from biro_core.mpc.eco import EcoMpc, EcoSettings
 from biro_core.mpc.physics import Conditions, MpcPhysics
 from biro_core.mpc.plan import Plan, SolveFailure
 from biro_core.mpc.reference import KMH, Reference, reachable
@@ -28,6 +28,10 @@ from biro_core.routefile import RouteFile
 
 STOP_DWELL_S = 3.0  # how long the reference stands at a stop line
 STEP_M = 1.0
+# The multiplier's bisection, warm-started from the last advice's: after 10 halvings of its ±60 J/m bracket
+# the plan no longer changes (the sample ride's 1000 advices: the same speeds as with the closed loop's 16),
+# and each halving is a dynamic programme over the horizon, the largest part of an advice's CPU.
+ADVICE_BISECTIONS = 10
 
 
 def route_cycle(route: RouteFile, top_speed_mps: float, step_m: float = STEP_M) -> Cycle:
@@ -106,7 +110,8 @@ class Advisor:
         self.cycle = route_cycle(route, self.phys.limits.top_speed_mps)
         self.ref = reachable(Reference(self.cycle, band_mps=band_kmh * KMH), self.phys)
         soc = route.soc_pct / 100.0 if route.soc_pct is not None else 0.8
-        self.ctl = (EcoMpc(self.phys, self.ref, horizon_s, dt, soc=soc) if mode == "eco"
+        eco = EcoSettings(bisections=ADVICE_BISECTIONS)
+        self.ctl = (EcoMpc(self.phys, self.ref, horizon_s, dt, soc=soc, settings=eco) if mode == "eco"
                     else TrackingMpc(self.phys, self.ref, horizon_s, dt))
         self.mode, self.dt, self.budget_s = mode, dt, budget_s
         self.stats = AdvisorStats()

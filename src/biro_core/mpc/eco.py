@@ -76,13 +76,19 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
     step = 0.5 * dt * (vc + vn)
     step = np.broadcast_to(step, cost.shape)
 
+    rows = np.arange(cfg.grid)
+
     def path(lam: float) -> tuple[np.ndarray, float]:
+        # the stage costs for this multiplier in one array operation, then one small argmin per step (the
+        # per-step Python work is what a solve costs: the node advises 5 times a second)
+        q_all = cost - lam * step
         value = np.zeros(cfg.grid)
         choice = np.empty((k_n, cfg.grid), dtype=np.intp)
         for k in range(k_n - 1, -1, -1):
-            q = cost[k] - lam * step[k] + value[None, :]
-            choice[k] = np.argmin(q, axis=1)
-            value = q[np.arange(cfg.grid), choice[k]]
+            q = q_all[k] + value
+            c = q.argmin(axis=1)
+            choice[k] = c
+            value = q[rows, c]
         if not np.isfinite(value[0]):
             raise SolveFailure("eco plan: no feasible speeds within the band and the car's limits")
         idx = np.empty(k_n + 1, dtype=np.intp)

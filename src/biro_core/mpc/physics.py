@@ -90,18 +90,20 @@ class MpcPhysics:
 
     def cell_power_np(self, v: np.ndarray, a: np.ndarray, slope: np.ndarray, soc: float) -> np.ndarray:
         """`cell_power` on numpy arrays (any common shape) through the same `Model.point` (NUMPY ops):
-        the eco planner evaluates whole tables of transitions at once."""
+        the eco planner evaluates whole tables of transitions at once. The inputs keep their own
+        broadcastable shapes (a speed per node, a slope per step), so an effect of the speed and slope alone
+        is computed once per node, not once per transition: element-wise, the same numbers."""
         shape = np.broadcast(v, a, slope).shape
-        v, a, slope = (np.broadcast_to(x, shape).ravel() for x in (v, a, slope))
+        v, a, slope = (np.asarray(x, dtype=float) for x in (v, a, slope))
         st = RideState(
             speed=np.maximum(v, 2.0 * self.standstill), accel=a, slope=slope, heading=None,
             air_density=self.cond.air_density, soc=soc,
             ambient_temp_k=self.cond.ambient_temp_k if self.model.has("cold_road_load") else None,
         )
         pt = self.model.point(st, self.cond.crew_mass_kg, NUMPY)
-        terminal = np.broadcast_to(np.asarray(pt.terminal_power, dtype=float), v.shape)
+        terminal = np.broadcast_to(np.asarray(pt.terminal_power, dtype=float), shape)
         res = self._battery.solve(terminal, soc)
-        return np.asarray(res.ideal_power_w, dtype=float).reshape(shape)
+        return np.asarray(res.ideal_power_w, dtype=float)  # of `shape`: the terminal power's
 
     def resist_np(self, v: np.ndarray, slope: np.ndarray) -> np.ndarray:
         """`resist` on numpy arrays (the same `Model.mechanics`, NUMPY ops)."""

@@ -111,33 +111,53 @@ class OnlineRefiner:
         return Estimate(total, max(used_j, total - Z90 * sd), total + Z90 * sd, rng, fraction=fraction, t_s=t_now)
 
 
+SPEED_EVERY = int(round(SPEED_WINDOW_S / RESIDUAL_WINDOW_S))  # power windows per pace window
+
+
+def learned_load_w(predictor: Predictor, plan: Plan, t_s: np.ndarray | float) -> np.ndarray:
+    """The learned unseen load (W) at t_s seconds since the start (0 without history: physics only)."""
+    t = np.asarray(t_s, dtype=float)
+    if predictor.speed is None:
+        return np.zeros_like(t)
+    load = predictor.loads.power_w(plan.route.ambient_temp_c, np.atleast_1d(t))
+    return np.asarray(load, dtype=float).reshape(t.shape)
+
+
+def apply_window(refiner: OnlineRefiner, index: int, weight_s: float, residual_ws: float, road_ws: float,
+                 d_minute_start: float, d_end: float) -> bool:
+    """Window `index` (RESIDUAL_WINDOW_S long, counted from the ride's start) into the filter: its sums of
+    weight (s), weight × residual (J) and weight × F_road·v (J); after every SPEED_EVERY-th window the pace
+    over the minute from `d_minute_start` to `d_end` (m). A window holding less than half its length waits
+    (it is skipped; the live feed applies it once complete). The one step of `feed_ride` and the node."""
+    if weight_s < 0.5 * RESIDUAL_WINDOW_S:
+        return False
+    refiner.update_power(residual_ws / weight_s, road_ws / weight_s)
+    if (index + 1) % SPEED_EVERY == 0:
+        plan = refiner.plan
+        t_plan_row = plan.cum_t[int(np.flatnonzero(SPEED_FACTORS == 1.0)[0])]
+        planned = float(np.interp(d_end, plan.distance, t_plan_row)
+                        - np.interp(d_minute_start, plan.distance, t_plan_row))
+        refiner.update_speed(planned / SPEED_WINDOW_S)
+    return True
+
+
 def feed_ride(refiner: OnlineRefiner, ride: PreparedRide) -> tuple[float, float, float]:
     """Run the filter over a prepared (partial) ride; returns (t_now, d_now, energy used so far), SI."""
     pred, plan = refiner.predictor, refiner.plan
     t = ride.inputs.t_s - ride.inputs.t_s[0]
     model_p, road_p = physics_power(pred.model, ride.inputs)
-    temp = plan.route.ambient_temp_c
-    load = pred.loads.power_w(temp, t) if pred.speed is not None else np.zeros_like(t)
-    resid = ride.measured_power - model_p - load
+    resid = ride.measured_power - model_p - learned_load_w(pred, plan, t)
     w = ride.weights
     k = np.floor(t / RESIDUAL_WINDOW_S).astype(int)
     n = int(k[-1]) + 1
     sw = np.bincount(k, w, n)
     rs = np.bincount(k, w * resid, n)
     ps = np.bincount(k, w * road_p, n)
-    per = int(round(SPEED_WINDOW_S / RESIDUAL_WINDOW_S))
     d = ride.distance - ride.distance[0]
-    t_plan_row = plan.cum_t[int(np.flatnonzero(SPEED_FACTORS == 1.0)[0])]
     edges_t = np.arange(n + 1) * RESIDUAL_WINDOW_S
     d_at = np.interp(edges_t, t, d)
     for i in range(n):
-        if sw[i] < 0.5 * RESIDUAL_WINDOW_S:
-            continue  # the last, short window waits for more samples
-        refiner.update_power(rs[i] / sw[i], ps[i] / sw[i])
-        if (i + 1) % per == 0:
-            a, b = d_at[i + 1 - per], d_at[i + 1]
-            planned = float(np.interp(b, plan.distance, t_plan_row) - np.interp(a, plan.distance, t_plan_row))
-            refiner.update_speed(planned / SPEED_WINDOW_S)
+        apply_window(refiner, i, sw[i], rs[i], ps[i], d_at[max(0, i + 1 - SPEED_EVERY)], d_at[i + 1])
     return float(t[-1]), float(d[-1]), ride.measured_energy_j
 
 
@@ -170,4 +190,5 @@ def checkpoints(predictor: Predictor, plan: Plan, tel: Telemetry,
     return out, full.measured_energy_j
 
 
-__all__ = ["OnlineRefiner", "refine", "checkpoints", "feed_ride", "range_km", "CHECKPOINTS"]
+__all__ = ["OnlineRefiner", "refine", "checkpoints", "feed_ride", "apply_window", "learned_load_w", "range_km",
+           "CHECKPOINTS"]
