@@ -7,7 +7,14 @@ metadata.yaml only on close, so a `kill -9` would leave an unreadable file. `Cra
 closes a chunk every `flush_interval_s` and writes it together with a provisional DataEnd +
 Footer (summary offset 0: readers scan the data section) in one `pwrite`, so the file on disk is
 always a valid MCAP ending with its last complete chunk; metadata.yaml is written at open and
-rewritten (atomically) after each flush. The final `close()` writes the full summary as usual.
+rewritten (atomically) after each flush. The final `close()` writes the full summary as usual
+(a Footer pointing at it: `is_closed`); a bag whose MCAP ends otherwise was cut short (kill -9,
+power loss) and `repair_bag` (run by the recorder at start, and by the bag reader on a copy)
+makes it whole again, saying how much was lost: at most the chunk being filled, i.e. the last
+`flush_interval_s` of messages, plus the bytes of a torn last write.
+
+Privacy: bag folders are 0700 and their files 0600 (the rides say where a customer drove); a
+bag's name is checked to stay inside the record folder (`bag_dir_in`: no "..", no "/").
 """
 
 from __future__ import annotations
@@ -31,6 +38,9 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from biro_core.rostime import NS_PER_S, join_ns, stamp_to_ns
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+DIR_MODE, FILE_MODE = 0o700, 0o600
+FLUSH_KEY = "biro_flush_interval_s"  # custom_data: how much a crash can lose (one chunk)
+
 OWN_PACKAGE = "biro_interfaces"
 
 # Topics of the graph and their types (agreed across the team; see docs/ros.md).
@@ -185,7 +195,12 @@ class CrashSafeWriter(Writer):
 
     def open(self) -> None:
         super().open()
+        make_private(self.path)
         self.write_metadata()
+
+    def close(self) -> None:
+        super().close()
+        make_private(self.path)
 
     def flush(self) -> None:
         """Write the pending chunk and an up-to-date metadata.yaml (both survive kill -9)."""
@@ -229,8 +244,143 @@ class CrashSafeWriter(Writer):
         text = yaml.dump(meta, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper), default_flow_style=False,
                          sort_keys=False)
         tmp = self.metapath.with_suffix(".yaml.tmp")
-        tmp.write_text(text, "utf8")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
+        with os.fdopen(fd, "w", encoding="utf8") as f:
+            f.write(text)
         tmp.replace(self.metapath)
+
+
+def make_private(bag: Path) -> None:
+    """The bag folder 0700, its files 0600 (whatever the umask was when rosbags created them)."""
+    os.chmod(bag, DIR_MODE)
+    for f in bag.iterdir():
+        if f.is_file():
+            os.chmod(f, FILE_MODE)
+
+
+def bag_dir_in(output_dir: Path, name: str) -> Path:
+    """`output_dir / name` for a bag name that stays inside `output_dir`: a ride id or label from
+    a message or parameter with "..", "/", a NUL or a leading "." is refused (BiroInputError)."""
+    from biro_core.errors import BiroInputError, printable
+
+    if (not name or name in (".", "..") or name.startswith(".") or any(c in name for c in "/\\\0")
+            or len(name) > 200):
+        raise BiroInputError(f"bag name {printable(name, 80)!r} refused: it must be one plain folder name "
+                             "inside the record folder")
+    out = Path(output_dir).resolve()
+    path = (out / name).resolve()
+    if path.parent != out:
+        raise BiroInputError(f"bag name {printable(name, 80)!r} refused: it leads outside {out}")
+    return path
+
+
+def is_closed(bag: Path) -> bool:
+    """True when the bag's MCAP was closed (ends with a Footer pointing at a summary); False when it
+    was cut short: a provisional end (summary_start 0, CrashSafeMcapWriter) or a torn tail. Bags
+    of other tools are judged the same way, by their file, not by a mark of ours."""
+    files = sorted(Path(bag).glob("*.mcap"))
+    if not files:
+        return False
+    with files[0].open("rb") as f:
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+        if size < 2 * len(MCAP_MAGIC) + 29:
+            return False
+        f.seek(size - len(MCAP_MAGIC) - 29)
+        tail = f.read()
+    if not tail.endswith(MCAP_MAGIC) or tail[0] != 0x02:
+        return False
+    (summary_start,) = struct.unpack_from("<Q", tail, 9)
+    return summary_start > 0
+
+
+@dataclass
+class Repair:
+    """What `repair_bag` did: messages kept, the bag time they reach, bytes of a torn write dropped."""
+
+    bag: Path
+    messages: int
+    last_ns: int
+    bytes_dropped: int
+    flush_interval_s: float
+
+    def __str__(self) -> str:
+        torn = f", {self.bytes_dropped} bytes of a torn last write dropped" if self.bytes_dropped else ""
+        until = datetime.fromtimestamp(self.last_ns / NS_PER_S, tz=UTC).strftime("%Y-%m-%d %H:%M:%S UTC") \
+            if self.last_ns else "-"
+        return (f"{self.bag.name}: cut short (recorder killed or power lost); repaired: {self.messages} messages "
+                f"kept, up to {until}; lost: at most the last chunk (<= {self.flush_interval_s:g} s of messages)"
+                f"{torn}")
+
+
+def _flush_interval(bag: Path, default: float) -> float:
+    import yaml
+
+    try:
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return float((meta.get("custom_data") or {})[FLUSH_KEY])
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+        return default
+
+
+def repair_bag(bag: Path, flush_interval_s: float = 1.0) -> Repair | None:
+    """Make a bag cut short whole again, in place: cut a torn MCAP tail (repair_mcap), then rewrite
+    it through the writer (full summary, metadata.yaml matching the file, closed mark). None when
+    the bag was closed properly. Messages are copied as stored (raw CDR, bag times)."""
+    import shutil
+
+    from rosbags.rosbag2 import Reader
+
+    bag = Path(bag)
+    if is_closed(bag):
+        return None
+    files = sorted(bag.glob("*.mcap"))
+    if not files:
+        raise ValueError(f"{bag}: no .mcap file in the bag")
+    flush_interval_s = _flush_interval(bag, flush_interval_s)  # the recorder's own, noted in the bag
+    dropped = repair_mcap(files[0])
+    tmp = bag.with_name(f".{bag.name}.repair")
+    shutil.rmtree(tmp, ignore_errors=True)
+    n, last = 0, 0
+    reader = Reader(bag)
+    reader.open()
+    try:
+        writer = CrashSafeWriter(tmp)
+        writer.open()
+        conns = {}
+        for c in reader.connections:
+            conns[c.id] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
+                                                serialization_format=c.ext.serialization_format,
+                                                offered_qos_profiles=c.ext.offered_qos_profiles)
+        for c, t_ns, raw in reader.messages():
+            writer.write(conns[c.id], t_ns, raw)
+            n += 1
+            last = max(last, t_ns)
+        writer.set_custom_data("biro_repaired", f"{n} messages kept, {dropped} bytes dropped")
+        writer.set_custom_data(FLUSH_KEY, f"{flush_interval_s:g}")
+        writer.close()
+    finally:
+        reader.close()
+    # swap: the repaired bag takes the original's name; its .mcap keeps the original file name
+    (tmp / f"{tmp.name}.mcap").rename(tmp / files[0].name)
+    meta = (tmp / "metadata.yaml").read_text().replace(f"{tmp.name}.mcap", files[0].name)
+    (tmp / "metadata.yaml").write_text(meta)
+    make_private(tmp)
+    old = bag.with_name(f".{bag.name}.cut")
+    bag.rename(old)
+    tmp.rename(bag)
+    shutil.rmtree(old, ignore_errors=True)
+    return Repair(bag, n, last, dropped, flush_interval_s)
+
+
+def repair_bags(output_dir: Path, flush_interval_s: float = 1.0) -> list[Repair]:
+    """Repair every bag under `output_dir` that was cut short (the recorder's start)."""
+    out = []
+    for meta in sorted(Path(output_dir).glob("ride_*/metadata.yaml")):
+        r = repair_bag(meta.parent, flush_interval_s)
+        if r is not None:
+            out.append(r)
+    return out
 
 
 def repair_mcap(path: Path) -> int:
@@ -270,6 +420,20 @@ class RecorderConfig:
     preroll_s: float = 10.0  # kept while parked, written at the start of the next ride
     time_source: str = "header"  # bag time: "header" = ride (bus) time, "receive" = arrival time
     early_limit: int = 500  # non-ride messages held until the ride clock is known
+    min_free_mb: float = 50.0  # below this free space the bag is closed and recording pauses
+    resume_free_mb: float = 100.0  # recording resumes (a new bag) once this much is free again
+    retention_max_mb: float = 0.0  # > 0: the ride bags together stay below this; oldest deleted first
+    ride_prefix: str = RIDE_PREFIX  # "/<ns>/biro/" for a namespaced graph
+
+
+def free_mb(path: Path) -> float:
+    """Free space for an unprivileged writer on the filesystem of `path`, MB."""
+    st = os.statvfs(path)
+    return st.f_bavail * st.f_frsize / 1e6
+
+
+def bag_size_mb(bag: Path) -> float:
+    return sum(f.stat().st_size for f in bag.iterdir() if f.is_file()) / 1e6
 
 
 @dataclass
@@ -301,6 +465,12 @@ class RideRecorder:
     _last_flush: float = 0.0
     counts: dict[str, int] = field(default_factory=dict)  # written, per topic
     received: dict[str, int] = field(default_factory=dict)  # handed in, per topic
+    free_space: Callable[[Path], float] = free_mb  # (a test may give a fake filesystem)
+    disk_full: bool = False  # paused: too little space; messages meanwhile are counted in `lost_disk_full`
+    lost_disk_full: int = 0
+    disk_full_events: int = 0
+    deleted: list[Path] = field(default_factory=list)  # removed by the retention policy, oldest first
+    last_problem: str = ""
 
     @property
     def current(self) -> Path | None:
@@ -308,18 +478,69 @@ class RideRecorder:
 
     def _bag_path(self, t_ns: int) -> Path:
         stamp = datetime.fromtimestamp(t_ns / NS_PER_S, tz=UTC).strftime("%Y%m%dT%H%M%SZ")
-        base = self.config.output_dir / f"ride_{stamp}"
+        base = bag_dir_in(self.config.output_dir, f"ride_{stamp}")
         path, n = base, 1
         while path.exists():
             n += 1
             path = base.with_name(f"{base.name}_{n}")
         return path
 
+    # -- space ----------------------------------------------------------------------------
+    def enforce_retention(self) -> list[Path]:
+        """Oldest-first retention (when `retention_max_mb` > 0): delete the oldest closed ride bags
+        until the bags together fit, never the one being written. Returns what was deleted."""
+        import shutil
+
+        limit = self.config.retention_max_mb
+        if limit <= 0 or not self.config.output_dir.is_dir():
+            return []
+        bags = sorted(p.parent for p in self.config.output_dir.glob("ride_*/metadata.yaml"))
+        sizes = {b: bag_size_mb(b) for b in bags}
+        total = sum(sizes.values())
+        gone = []
+        for b in bags:  # names are ride_<UTC start>: sorted = oldest first
+            if total <= limit:
+                break
+            if self.current is not None and b == self.current:
+                continue
+            shutil.rmtree(b, ignore_errors=True)
+            total -= sizes[b]
+            gone.append(b)
+            self.log(f"retention: deleted the oldest bag {b.name} ({sizes[b]:.1f} MB; bags now {total:.1f} MB, "
+                     f"limit {limit:g} MB)")
+        self.deleted += gone
+        return gone
+
+    def _space_ok(self) -> bool:
+        """Check the free space (at each flush and before a bag opens); close the bag and pause
+        below min_free_mb, resume at resume_free_mb."""
+        try:
+            free = self.free_space(self.config.output_dir)
+        except OSError:
+            return not self.disk_full
+        if not self.disk_full and free < self.config.min_free_mb:
+            self.enforce_retention()
+            free = self.free_space(self.config.output_dir)
+        if not self.disk_full and free < self.config.min_free_mb:
+            self.disk_full = True
+            self.disk_full_events += 1
+            self.last_problem = (f"disk full: {free:.1f} MB free < {self.config.min_free_mb:g} MB; bag closed, "
+                                 f"recording paused until {self.config.resume_free_mb:g} MB are free")
+            self.log(self.last_problem)
+            self.close()
+        elif self.disk_full and free >= self.config.resume_free_mb:
+            self.disk_full = False
+            self.log(f"disk space back ({free:.1f} MB free): recording resumes in a new bag "
+                     f"({self.lost_disk_full} messages not recorded meanwhile)")
+        return not self.disk_full
+
     def _open(self, t_ns: int) -> None:
-        self.config.output_dir.mkdir(parents=True, exist_ok=True)
+        self.config.output_dir.mkdir(parents=True, exist_ok=True, mode=DIR_MODE)
+        self.enforce_retention()
         path = self._bag_path(t_ns)
         self._writer = CrashSafeWriter(path)
         self._writer.set_custom_data("biro_recorder", "1")
+        self._writer.set_custom_data(FLUSH_KEY, f"{self.config.flush_interval_s:g}")
         self._writer.open()
         self._conns = {}
         self.bags.append(path)
@@ -347,7 +568,7 @@ class RideRecorder:
         and others the ride clock (latest ride stamp); None = hold it, the ride clock is unknown."""
         if self.config.time_source != "header":
             return t_ns
-        ride = topic.startswith(RIDE_PREFIX)
+        ride = topic.startswith(self.config.ride_prefix)
         if ride and header_ns:
             self._ride_clock = header_ns if self._ride_clock is None else max(self._ride_clock, header_ns)
             return header_ns
@@ -398,6 +619,12 @@ class RideRecorder:
                 self._preroll.popleft()
                 self.dropped += 1
             return
+        if self.disk_full or (self._writer is None and not self._space_ok()):
+            self.lost_disk_full += 1
+            if time.monotonic() - self._last_flush >= self.config.flush_interval_s:
+                self._last_flush = time.monotonic()
+                self._space_ok()
+            return
         if self._writer is None:
             self._open(t_ns)
         self._write(p)
@@ -405,9 +632,22 @@ class RideRecorder:
             self.flush()
 
     def flush(self) -> None:
-        if self._writer is not None:
-            self._writer.flush()
+        """Write the pending chunk (if space allows; else close the bag and pause)."""
         self._last_flush = time.monotonic()
+        if self._writer is None or not self._space_ok():
+            return
+        try:
+            self._writer.flush()
+        except OSError as exc:  # ENOSPC despite the reserve: the file on disk ends at its last chunk
+            self.disk_full = True
+            self.disk_full_events += 1
+            self.last_problem = f"write failed ({exc}); bag abandoned at its last complete chunk, paused"
+            self.log(self.last_problem)
+            w, self._writer = self._writer, None
+            try:
+                w.close()
+            except Exception:  # noqa: BLE001 - no room for a summary: the next start repairs it
+                pass
 
     def close(self) -> None:
         """Close the current bag (full MCAP summary and final metadata.yaml). Messages still held

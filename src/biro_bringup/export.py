@@ -11,6 +11,8 @@ biro_core.telemetry.write_telemetry, so the rows pass the same checks as any rea
 from __future__ import annotations
 
 import math
+import shutil
+import tempfile
 from collections import defaultdict
 from datetime import UTC, datetime
 from pathlib import Path
@@ -18,13 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from biro_bringup.bagio import header_stamp_ns, typestore
+from biro_bringup.bagio import header_stamp_ns, is_closed, repair_bag, typestore
 from biro_core.errors import BiroInputError, printable
 from biro_core.numerics import hold_last
 from biro_core.readers import RideReader
 from biro_core.rostime import NS_PER_S
 from biro_core.signs import from_battery_state_current
-from biro_core.telemetry import Telemetry, telemetry_from_columns, write_telemetry
+from biro_core.telemetry import RowIssue, Telemetry, telemetry_from_columns, write_telemetry
 
 # topic -> {column: function(msg) -> float}; the base streams first.
 EXTRACT: dict[str, dict[str, Any]] = {
@@ -86,30 +88,63 @@ def _claims(path: Path) -> bool:
 
 
 def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
-    """Per topic: {'t': ns array, column: values}; plus facts for the metadata (rental)."""
+    """Per topic: {'t': ns array, column: values}; plus facts for the metadata (rental, repair)."""
+    bag = _bag_dir(Path(bag))
+    if not is_closed(bag):  # cut short (kill -9, power loss): read a repaired copy, say what was lost
+        with tempfile.TemporaryDirectory(prefix="biro-bag-") as tmp:
+            copy = Path(tmp) / bag.name
+            shutil.copytree(bag, copy)
+            try:
+                repair = repair_bag(copy)
+            except Exception as exc:
+                raise BiroInputError(f"{printable(bag, 200)}: cut short and cannot be repaired "
+                                     f"({type(exc).__name__}: {printable(exc, 160)})") from exc
+            series, facts = _read_series(copy)
+        facts["bag"] = bag
+        facts["repair"] = str(repair).replace(copy.name, bag.name, 1) if repair else ""
+        return series, facts
+    return _read_series(bag)
+
+
+def _namespace(bag: Path, topics: set[str]) -> str:
+    """'' for a bag of an un-namespaced graph; '/car2' when its ride topics are /car2/biro/* (one
+    namespace only: a bag holding two graphs' rides is refused, naming them)."""
+    if "/biro/motor" in topics or "/biro/battery" in topics:
+        return ""
+    spaces = sorted({t[: -len(suffix)] for t in topics for suffix in ("/biro/motor", "/biro/battery")
+                     if t.endswith(suffix) and len(t) > len(suffix)})
+    if len(spaces) > 1:
+        raise BiroInputError(f"{printable(bag, 200)}: the bag holds the rides of several namespaces "
+                             f"({', '.join(printable(n, 40) for n in spaces)}): export one graph's bag")
+    return spaces[0] if spaces else ""
+
+
+def _read_series(bag: Path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
     from rosbags.highlevel import AnyReader
 
-    bag = _bag_dir(Path(bag))
     rows: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     rental: list[tuple[int, int, float]] = []
     bad: dict[str, int] = defaultdict(int)
     try:
         with AnyReader([bag], default_typestore=typestore()) as reader:
-            conns = [c for c in reader.connections if c.topic in EXTRACT or c.topic == "/biro/rental"]
+            ns = _namespace(bag, {c.topic for c in reader.connections})
+            conns = [c for c in reader.connections if c.topic.removeprefix(ns) in EXTRACT
+                     or c.topic.removeprefix(ns) == "/biro/rental"]
             # (AnyReader reads every connection when given none)
             for conn, t_bag, raw in reader.messages(connections=conns) if conns else ():
+                topic = conn.topic.removeprefix(ns)
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
                 except Exception:
-                    bad[conn.topic] += 1
+                    bad[topic] += 1
                     continue
                 t = header_stamp_ns(msg) or t_bag
-                if conn.topic == "/biro/rental":
+                if topic == "/biro/rental":
                     rental.append((t, int(msg.rental_id), float(msg.crew_mass_kg)))
                     continue
-                r = rows[conn.topic]
+                r = rows[topic]
                 r["t"].append(t)
-                for col, fn in EXTRACT[conn.topic].items():
+                for col, fn in EXTRACT[topic].items():
                     try:
                         v = float(fn(msg))
                     except (TypeError, ValueError):
@@ -127,7 +162,7 @@ def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], 
         t = np.asarray(r["t"], dtype=np.int64)
         order = np.argsort(t, kind="stable")
         series[topic] = {k: np.asarray(v)[order] for k, v in r.items()}
-    return series, {"rental": rental, "undecodable": dict(bad), "bag": bag}
+    return series, {"rental": rental, "undecodable": dict(bad), "bag": bag, "repair": ""}
 
 
 def bag_to_telemetry(bag: str | Path) -> Telemetry:
@@ -171,7 +206,11 @@ def bag_to_telemetry(bag: str | Path) -> Telemetry:
     else:
         meta["crew_mass_kg"] = "80"
     meta["source_bag"] = Path(facts["bag"]).name
-    return telemetry_from_columns(out, meta, source=str(facts["bag"]))
+    tel = telemetry_from_columns(out, meta, source=str(facts["bag"]))
+    if facts["repair"]:  # every command reading the bag shows it (diagnose prints the issues)
+        tel.meta["bag_repair"] = facts["repair"]
+        tel.issues.insert(0, RowIssue(0, "(bag)", Path(facts["bag"]).name, facts["repair"]))
+    return tel
 
 
 def export_bag(bag: str | Path, csv: str | Path, rate_hz: float | None = None) -> str:
@@ -182,9 +221,11 @@ def export_bag(bag: str | Path, csv: str | Path, rate_hz: float | None = None) -
         keep = np.unique(np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, 1.0 / rate_hz)))
         tel = tel.select(keep[keep < len(t)])
     write_telemetry(csv, tel)
-    skipped = f", {len(tel.issues)} rows reported and skipped" if tel.issues else ""
+    rows_skipped = [i for i in tel.issues if i.column != "(bag)"]
+    skipped = f", {len(rows_skipped)} rows reported and skipped" if rows_skipped else ""
+    repaired = f"\nbag {tel.meta['bag_repair']}" if tel.meta.get("bag_repair") else ""
     return (f"wrote {csv}: {len(tel)} rows, {tel.duration_s:.1f} s, columns "
-            f"{', '.join(tel.columns)}{skipped}")
+            f"{', '.join(tel.columns)}{skipped}{repaired}")
 
 
 BAG_READER = RideReader(
