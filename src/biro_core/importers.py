@@ -6,7 +6,8 @@ Conversions to the contract's SI units and signs:
 
 - TUM: `Battery Current [A]` is negative when discharging -> flipped (contract: positive =
   discharge); km/h -> m/s; `Elevation [m]` -> elevation_m; `Longitudinal Acceleration [m/s^2]` ->
-  accel_long_mps2; heating + A/C -> aux_power_w [W].
+  accel_long_mps2; heating + A/C -> aux_power_w [W]; `Motor Torque [Nm]` -> the extra column
+  motor_torque_nm (motor side, positive driving) and `Battery Temperature [°C]` -> battery_temp_c.
 - LeafSpy: mph, ft, °F, SOC in 1e-4 %, lat/lon as "deg decimal-minutes"; `Pack Amps` is
   already positive when discharging.
 
@@ -102,6 +103,9 @@ ALIASES.update(
         "aux_power_kw": Alias("aux_power_w", 1000.0, doc="kW; several aux sources are summed"),
         "aux_power_100w": Alias("aux_power_w", 100.0, doc="units of 100 W (LeafSpy Aux Pwr)"),
         "aux_power_250w": Alias("aux_power_w", 250.0, doc="units of 250 W (LeafSpy A/C Pwr)"),
+        # extra columns beyond the contract (kept by every reader, ignored where unknown)
+        "motor_torque_nm": Alias("motor_torque_nm", doc="extra column: motor-side torque, N·m, positive driving"),
+        "battery_temp_c": Alias("battery_temp_c", doc="extra column: battery (cell) temperature, °C"),
     }
 )
 SUMMED = frozenset({"aux_power_w"})  # several sources add up (heating + A/C)
@@ -383,6 +387,8 @@ TUM_MAP: tuple[tuple[str, str], ...] = (
     ("Elevation [m]", "elevation_m"),
     ("Throttle [%]", "accel_pedal_pct"),
     ("Longitudinal Acceleration [m/s^2]", "accel_long_mps2"),  # positive forward (follows dv/dt)
+    ("Motor Torque [Nm]", "motor_torque_nm"),  # motor side, positive driving, negative recuperating
+    ("Battery Temperature [°C]", "battery_temp_c"),  # B trips only
 )
 TUM_HEAT_LIN = "Heating Power LIN [W]"
 TUM_HEAT_CAN = "Heating Power CAN [kW]"

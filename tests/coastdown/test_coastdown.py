@@ -186,9 +186,16 @@ def test_json_has_every_contract_field_and_the_plot_is_drawn(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_a_profile_without_frontal_area_is_refused():
+def test_a_profile_without_frontal_area_is_refused(tmp_path):
+    import yaml
+
+    data = load_profile("bmw_i3").to_dict()
+    del data["effects"]["aero"]  # the bmw_i3 profile states A (2.38 m²); without it C_a has no meaning
+    path = tmp_path / "no_area.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
     with pytest.raises(BiroInputError, match="frontal_area_m2"):
-        cd.vehicle_of(load_profile("bmw_i3"))
+        cd.vehicle_of(load_profile(str(path)))
+    assert cd.vehicle_of(load_profile("bmw_i3")).frontal_area_m2 == 2.38
 
 
 def _ordinary_ride(rng, dt=0.1):

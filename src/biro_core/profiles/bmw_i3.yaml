@@ -68,3 +68,8 @@ effects:
     soc_limit: 0.95
   cold_road_load:
     per_kelvin: 0.014808
+  # not in the model (road_load replaces rolling + aero): the car's numbers for biro coastdown and the road-load
+  # study. BMW i3 frontal area 2.38 m² and c_W 0.29: BMW Group press kit "The BMW i3" (2013), technical data.
+  aero:
+    c_a: 0.29
+    frontal_area_m2: 2.38
