@@ -7,8 +7,17 @@
   <maintainer email="biro@example.org">biro team</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>ament_python</buildtool_depend>
+  <!-- rosdep keys; a -pip key where rosdep has no system package (rosdistro rosdep/python.yaml) -->
+  <exec_depend>biro_core</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-dask-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
+  <exec_depend>python3-pyarrow-pip</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
   <export>
-    <!-- Installed with the project's pyproject.toml (pip install -e .), not colcon. No ROS at run time. -->
+    <!-- colcon: setup.py + setup.cfg + resource/biro_fleet. The venv install (`make setup`) is the root pyproject.toml. -->
     <build_type>ament_python</build_type>
   </export>
 </package>

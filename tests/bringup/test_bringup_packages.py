@@ -1,4 +1,5 @@
-"""Every src/biro_* ROS package keeps a valid package.xml (format 3); the messages import."""
+"""Every src/biro_* ROS package keeps a valid package.xml (format 3); the messages import.
+(What colcon needs beyond package.xml: tests/ros_packaging.)"""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[2] / "src"
-ROS_PACKAGES = ["biro_bringup", "biro_can_bridge", "biro_dynamics", "biro_elevation", "biro_interfaces", "biro_mpc",
-                "biro_predictor", "biro_ros"]
+ROS_PACKAGES = ["biro_bringup", "biro_can_bridge", "biro_core", "biro_dynamics", "biro_elevation", "biro_fleet",
+                "biro_interfaces", "biro_mpc", "biro_predictor", "biro_ros"]
 
 
 @pytest.mark.parametrize("name", ROS_PACKAGES)

@@ -29,7 +29,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "src"
 PACKAGES = ["biro_core", "biro_ros", "biro_can_bridge", "biro_elevation", "biro_dynamics", "biro_mpc",
-            "biro_predictor", "biro_bringup"]
+            "biro_predictor", "biro_fleet", "biro_bringup"]
 GRAPH = SRC / "biro_bringup" / "config" / "graph.yaml"
 LAUNCH_FILE = SRC / "biro_bringup" / "launch" / "biro.launch.py"
 # import name -> rosdep key (rosdistro rosdep/python.yaml; the -pip ones have no system package there)
@@ -38,7 +38,8 @@ ROSDEP = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-y
           "rosbags": "python3-rosbags-pip", "matplotlib": "python3-matplotlib", "sklearn": "python3-sklearn",
           "openpyxl": "python3-openpyxl-pip", "tifffile": "python3-tifffile-pip", "msgpack": "python3-msgpack",
           "foxglove": "python3-foxglove-sdk-pip", "launch": "launch", "launch_ros": "launch_ros",
-          "ament_index_python": "ament_index_python"}
+          "ament_index_python": "ament_index_python", "dask": "python3-dask-pip",
+          "distributed": "python3-distributed-pip", "pyarrow": "python3-pyarrow-pip"}
 ROS_IMPORTS = {"rclpy", "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "lifecycle_msgs", "std_msgs"}
 
 
