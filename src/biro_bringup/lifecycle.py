@@ -32,16 +32,17 @@ def is_driven(spec: Any) -> bool:
     return getattr(spec, "role", "") in LIFECYCLE_ROLES
 
 
-def node_path(node: Any, name: str, timeout_s: float = 10.0) -> str:
-    """The fully qualified name of node `name` as the ROS graph shows it ('/car2/can_bridge'), so the
-    caller need not know the namespace; waits up to timeout_s for it to appear."""
+def node_path(node: Any, name: str, timeout_s: float = 10.0, namespace: str = "") -> str:
+    """The fully qualified name of node `name` in `namespace` ('car2' -> '/car2/can_bridge'; '' the
+    root), once the ROS graph shows it (waits up to timeout_s). Exact: with two graphs in one domain
+    a launcher never drives the other graph's node of the same name."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else "/"
     deadline = time.monotonic() + timeout_s
     while True:
-        for n, ns in node.get_node_names_and_namespaces():
-            if n == name:
-                return f"{ns.rstrip('/')}/{n}"
+        if (name, ns) in set(node.get_node_names_and_namespaces()):
+            return f"{ns.rstrip('/')}/{name}"
         if time.monotonic() > deadline:
-            raise LifecycleError(f"node {name} is not in the ROS graph after {timeout_s:g} s")
+            raise LifecycleError(f"node {name} is not in the ROS graph under {ns} after {timeout_s:g} s")
         time.sleep(0.05)
 
 
@@ -94,13 +95,13 @@ def change_state(node: Any, target: str, transition: str, timeout_s: float = 10.
 
 
 def activate_when_ready(node: Any, name: str, wait_ready: Callable[[], Any] | None = None, *,
-                        timeout_s: float = 30.0, report: Callable[[str], None] = print,
+                        namespace: str = "", timeout_s: float = 30.0, report: Callable[[str], None] = print,
                         executor: Any = None) -> str:
     """Bring lifecycle node `name` to active: configure it (if unconfigured), call `wait_ready()` (the
     launcher's wait for the consumers; the buses are already open meanwhile), then activate.
     Returns the node's fully qualified name; raises LifecycleError naming the failing step."""
     t0 = time.monotonic()
-    target = node_path(node, name, timeout_s)
+    target = node_path(node, name, timeout_s, namespace)
     if get_state(node, target, timeout_s, executor) == "unconfigured":
         change_state(node, target, "configure", timeout_s, executor)
         report(f"{name} configured (buses open) after {time.monotonic() - t0:.1f} s")

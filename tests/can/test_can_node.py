@@ -339,3 +339,34 @@ def test_tunable_parameters_take_effect_and_read_only_ones_are_refused(ros_conte
         ex.shutdown()
         bridge.destroy_node()
         listener.destroy_node()
+
+
+def test_launcher_drives_only_its_own_namespace_bridge(ros_context) -> None:
+    """Two graphs in one domain: driving can_bridge under car2 leaves car1's can_bridge alone."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from biro_bringup import lifecycle
+    from biro_can_bridge.node import CanBridgeNode
+
+    bridges = {ns: CanBridgeNode(context=ros_context, namespace=ns, parameter_overrides=[
+        Parameter("source", value="virtual"), Parameter("channels", value=[f"biro-ns-{ns}-{os.getpid()}"]),
+        Parameter("autostart", value=False)]) for ns in ("car1", "car2")}
+    driver = Node("biro_launch_test", context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (driver, *bridges.values()):
+        ex.add_node(n)
+    try:
+        steps: list[str] = []
+        target = lifecycle.activate_when_ready(driver, "can_bridge", lambda: steps.append("consumers ready"),
+                                               namespace="car2", report=steps.append, executor=ex)
+        assert target == "/car2/can_bridge"
+        assert bridges["car2"].state_label() == "active" and bridges["car1"].state_label() == "unconfigured"
+        assert steps[0].startswith("can_bridge configured") and steps[1] == "consumers ready"  # buses open first
+        with pytest.raises(lifecycle.LifecycleError, match="/car3"):
+            lifecycle.node_path(driver, "can_bridge", timeout_s=0.2, namespace="car3")
+    finally:
+        ex.shutdown()
+        for n in (driver, *bridges.values()):
+            n.destroy_node()
