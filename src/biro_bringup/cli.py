@@ -41,6 +41,8 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
                         help="put every node and topic under /NS (e.g. /car2/biro/energy); /diagnostics and /clock "
                         "stay global, so two graphs share a ROS domain without mixing (default: the graph's "
                         "'namespace:', else none)")
+    parser.add_argument("--view", action="store_true",
+                        help="start the live view: a Foxglove WebSocket server on 127.0.0.1:8765 (docs/view.md)")
     parser.add_argument("--graph", metavar="FILE", default=None,
                         help="launch YAML listing the nodes (default: biro_bringup/config/graph.yaml)")
 
@@ -59,7 +61,7 @@ def run_launch(args: argparse.Namespace) -> int:
     if args.namespace is not None:
         check_namespace(args.namespace, "--namespace")  # refused in one line before any node starts
     return launch(graph=args.graph or DEFAULT_GRAPH, params=args.params, replay=args.replay, rate=args.rate,
-                  record=args.record, route=args.route, namespace=args.namespace)
+                  record=args.record, route=args.route, namespace=args.namespace, view=args.view)
 
 
 CSV_SUFFIXES = (".csv", ".csv.gz", ".tsv", ".txt")

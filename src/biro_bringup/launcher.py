@@ -46,13 +46,14 @@ from typing import Any
 
 import yaml
 
+from biro_bringup import lifecycle
 from biro_core.errors import BiroInputError, printable, read_utf8
 from biro_ros.noderunner import block_stop_signals
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 DEFAULT_GRAPH = CONFIG_DIR / "graph.yaml"
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
-ROLES = ("", "can_source", "bag_source", "recorder", "route_consumer")
+ROLES = ("", "can_source", "bag_source", "recorder", "route_consumer", "view")
 LAUNCH_SECTION = "biro_launch"  # section of a --params file that overrides the graph YAML
 
 
@@ -70,6 +71,7 @@ class NodeSpec:
     ready: str = "started"  # replay waits for: "started" (in the ROS graph) or "subscribed" (has subscriptions)
     run_state: str = ""  # parameter naming the node's state file; a replay sets it to a file of its own run
     namespace: str = ""  # "" (the root, /) or "car2": the node runs as /car2/NAME
+    lifecycle: bool = False  # a managed node: the launcher drives configure/activate (autostart false)
 
     def command(self, python: str = sys.executable) -> list[str]:
         cmd = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
@@ -185,7 +187,7 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         if not isinstance(raw, dict):
             raise BiroInputError(f"{where}: must be a mapping with name and module")
         bad = set(raw) - {"name", "module", "params", "remaps", "required", "role", "parameters", "ready",
-                          "run_state"}
+                          "run_state", "lifecycle"}
         if bad:
             raise BiroInputError(f"{where}: unknown key(s) {sorted(bad)}")
         name, module = raw.get("name"), raw.get("module")
@@ -216,12 +218,15 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         overrides = raw.get("parameters") or {}
         if not isinstance(overrides, dict):
             raise BiroInputError(f"{where}: 'parameters' must be a mapping")
+        lifecycle_node = raw.get("lifecycle", False)
+        if not isinstance(lifecycle_node, bool):
+            raise BiroInputError(f"{where}: 'lifecycle' must be true or false, got {lifecycle_node!r}")
         run_state = raw.get("run_state", "") or ""
         if not isinstance(run_state, str) or run_state and not run_state.isidentifier():
             raise BiroInputError(f"{where}: 'run_state' must be a parameter name, got {run_state!r}")
         nodes.append(NodeSpec(name=name, module=module, params=files, remaps={str(k): str(v) for k, v in
                               remaps.items()}, overrides=dict(overrides), required=bool(raw.get("required", True)),
-                              role=role, ready=ready, run_state=run_state))
+                              role=role, ready=ready, run_state=run_state, lifecycle=lifecycle_node))
     return GraphConfig(
         nodes=nodes, discovery_range=rng, static_peers=[str(p) for p in peers], domain_id=domain,
         max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
@@ -313,6 +318,7 @@ def plan(
     params_override: Path | None = None,
     state_dir: Path | None = None,
     namespace: str | None = None,
+    view: bool = False,
     available: Callable[[str], bool] = module_available,
     warn: Callable[[str], None] = print,
 ) -> list[NodeSpec]:
@@ -347,6 +353,9 @@ def plan(
             if mode == "log":
                 s.overrides.update(source="log", log_path=str(replay_path), rate=float(rate),
                                    start_delay_s=config.replay_start_delay_s)
+        elif s.role == "view":
+            if not view:
+                continue  # the live view server runs only with --view
         elif s.role == "route_consumer":
             if route is None:
                 continue
@@ -438,24 +447,48 @@ class Supervisor:
 
     def start(self) -> None:
         """Start every node; replay sources last, once the others are in the ROS graph (bounded
-        by `startup_timeout_s`), so the start of a replay is not lost to slow-starting nodes."""
+        by `startup_timeout_s`), so the start of a replay is not lost to slow-starting nodes. A
+        lifecycle source (the CAN bridge) starts with the others but unconfigured; it is configured
+        (buses open) meanwhile and activated once they are ready (biro_bringup.lifecycle)."""
         sources = [c for c in self.children if c.spec.role in ("can_source", "bag_source")]
+        driven = [c for c in sources if self.diag is not None and c.spec.lifecycle]
+        for c in driven:
+            c.spec.overrides["autostart"] = False
+            self._spawn(c)
+            self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module} (lifecycle: "
+                        "unconfigured, activated once the others are ready)")
         for c in self.children:
             if c not in sources:
                 self._spawn(c)
                 self.report(f"started {c.spec.name} (pid {c.proc.pid}): python -m {c.spec.module}")
         others = {(c.spec.name, c.spec.namespace): c.spec.ready for c in self.children if c not in sources}
-        if sources and others and self.diag is not None:
+
+        def wait_for_consumers() -> None:
+            if not (others and self.diag is not None):
+                return
             t0 = time.monotonic()
             missing = self.diag.wait_for_nodes(others, self.config.startup_timeout_s,
                                                alive=lambda: not self.stop_requested and all(
                                                    c.proc.poll() is None for c in self.children if c.proc is not None))
-            if self.stop_requested:
-                return
-            if missing:
+            if missing and not self.stop_requested:
                 self.report(f"{', '.join(missing)} not up after {time.monotonic() - t0:.1f} s; starting the "
                             "replay anyway", 1)
+
+        for c in driven:
+            try:
+                lifecycle.activate_when_ready(self.diag.node, c.spec.name, wait_for_consumers,
+                                              timeout_s=self.config.startup_timeout_s, report=self.report,
+                                              namespace=c.spec.namespace)
+            except lifecycle.LifecycleError as exc:  # it exits 2 on a bad configuration: step() stops the graph
+                self.report(f"{c.spec.name}: {exc}", 2, c)
+            c.spec.overrides["autostart"] = True  # a (live) restart configures and activates itself
+            if self.stop_requested:
+                return
+        if not driven and sources:
+            wait_for_consumers()
         for c in sources:
+            if c in driven:
+                continue
             if self.stop_requested:
                 return
             self._spawn(c)
@@ -613,6 +646,11 @@ class LaunchDiagnostics:
             self._executor = SingleThreadedExecutor(context=self._ctx)
             self._executor.add_node(self._node)
 
+    @property
+    def node(self) -> Any:
+        """The launcher's own rclpy node (for service calls: lifecycle transitions)."""
+        return self._node
+
     def _on_clock(self, msg: Any) -> None:
         self._clock = msg.clock
 
@@ -704,6 +742,7 @@ def launch(
     out: Callable[[str], None] | None = None,
     state_dir: str | Path | None = None,
     namespace: str | None = None,
+    view: bool = False,
 ) -> int:
     """Run the graph until SIGINT/SIGTERM or the end of the replay; return the exit code.
 
@@ -730,7 +769,7 @@ def launch(
             state_dir = (Path(record) / time.strftime("run_state_%Y%m%dT%H%M%S", time.gmtime())) if record \
                 else workdir
         specs = plan(config, replay=replay, rate=rate, record=record, route=route, params_override=override_file,
-                     state_dir=state_dir, namespace=namespace, warn=out or (lambda t: print(t, flush=True)))
+                     state_dir=state_dir, namespace=namespace, view=view, warn=out or (lambda t: print(t, flush=True)))
         for spec in specs:  # a state file the user's --params names explicitly is kept
             if spec.run_state and spec.run_state in _explicit_params(override_file, spec.name, spec.namespace):
                 spec.overrides.pop(spec.run_state, None)

@@ -36,8 +36,9 @@ def _speed(t: float) -> float:
     return 5.0 + 4.0 * np.sin(t / 3.0)
 
 
-def make_bag(out: Path, seconds: float = 20.0) -> Path:
-    """A ride: motor + battery at 50 Hz (battery 5 ms later), pressure/temp 10 Hz, fix/gnss/rental 1 Hz."""
+def make_bag(out: Path, seconds: float = 20.0, rental_id: int = 4711, speed_scale: float = 1.0) -> Path:
+    """A ride: motor + battery at 50 Hz (battery 5 ms later), pressure/temp 10 Hz, fix/gnss/rental 1 Hz;
+    speed = speed_scale x _speed(t)."""
     ts = typestore()
     rec = RideRecorder(RecorderConfig(out, flush_interval_s=60), log=lambda t: None)
     msgs = []
@@ -46,7 +47,7 @@ def make_bag(out: Path, seconds: float = 20.0) -> Path:
         t = T0 + i * 0.02
         msgs.append((t, "/biro/motor", "biro_interfaces/msg/MotorState", ts.types["biro_interfaces/msg/MotorState"](
             header=_stamp(ts, t), wheel_speed_left_radps=0.0, wheel_speed_right_radps=0.0,
-            vehicle_speed_mps=float(_speed(t - T0)), motor_current_left_a=0.0, motor_current_right_a=0.0,
+            vehicle_speed_mps=float(speed_scale * _speed(t - T0)), motor_current_left_a=0.0, motor_current_right_a=0.0,
             motor_torque_left_nm=0.0, motor_torque_right_nm=0.0, inverter_temp_left_k=300.0,
             inverter_temp_right_k=300.0, accel_pedal=0.3, brake_pedal=0.0)))
         BS = ts.types["sensor_msgs/msg/BatteryState"]
@@ -75,7 +76,7 @@ def make_bag(out: Path, seconds: float = 20.0) -> Path:
                 header=_stamp(ts, t), pdop=1.5, course_rad=-math.pi / 2, ground_speed_mps=5.0, satellites=9)))
             RI = ts.types["biro_interfaces/msg/RentalInfo"]
             msgs.append((t, "/biro/rental", "biro_interfaces/msg/RentalInfo", RI(
-                header=_stamp(ts, t), rental_id=4711, occupants=2, crew_mass_kg=155.0)))
+                header=_stamp(ts, t), rental_id=rental_id, occupants=2, crew_mass_kg=155.0)))
     for t, topic, mtype, m in sorted(msgs, key=lambda x: x[0]):
         rec.on_message(topic, mtype, ts.serialize_cdr(m, mtype), int(t * 1e9) + 3_000_000,
                        speed_mps=m.vehicle_speed_mps if topic == "/biro/motor" else None)

@@ -203,6 +203,50 @@ def test_node_command_line() -> None:
     assert yaml.safe_load(cmd[cmd.index("-p", cmd.index("flag:=true")) + 1].split(":=", 1)[1]) == "/tmp/a b"
 
 
+def test_namespace_runs_every_node_under_it(tmp_path: Path) -> None:
+    log = tmp_path / "ride.log"
+    log.write_text("(0.0) can0 100#00\n")
+    plain = plan(load_graph(), replay=log, available=lambda m: True, warn=lambda t: None)
+    assert all(s.namespace == "" and not any(a.startswith("__ns:=") for a in s.command("py")) for s in plain)
+    specs = plan(load_graph(), replay=log, namespace="/car2", available=lambda m: True, warn=lambda t: None)
+    assert specs and all(s.namespace == "car2" and "__ns:=/car2" in s.command("py") for s in specs)
+    cfg = load_graph(override={"namespace": "fleet/car3"})  # the graph's `namespace:` (or biro_launch: in --params)
+    assert {s.namespace for s in plan(cfg, available=lambda m: True, warn=lambda t: None)} == {"fleet/car3"}
+    assert {s.namespace for s in plan(cfg, namespace="car4", available=lambda m: True, warn=lambda t: None)} == {
+        "car4"}  # --namespace wins over the graph's
+    for bad in ("car-2", "2car", "car2//x", "car 2"):
+        with pytest.raises(BiroInputError, match="not a ROS namespace"):
+            plan(load_graph(), namespace=bad, available=lambda m: True, warn=lambda t: None)
+
+
+def test_params_files_are_keyed_by_the_full_node_name_under_a_namespace(tmp_path: Path) -> None:
+    from biro_bringup.launcher import namespaced_params_file
+
+    f = tmp_path / "dynamics.yaml"
+    f.write_text("dynamics:\n  ros__parameters: {publish_rate_hz: 5.0}\n/**:\n  ros__parameters: {x: 1}\n")
+    assert namespaced_params_file(f, "", tmp_path) == f  # no namespace: the file as it is
+    out = yaml.safe_load(namespaced_params_file(f, "car2", tmp_path / "w").read_text())
+    assert out == {"/car2/dynamics": {"ros__parameters": {"publish_rate_hz": 5.0}}, "/**": {"ros__parameters": {
+        "x": 1}}}
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_a_namespaced_node_gets_its_parameter_file(tmp_path: Path) -> None:
+    """rcl applies `NAME:` keys only to /NAME: the rewritten file reaches /car2/NAME."""
+    marker = tmp_path / "m"
+    pfile = tmp_path / "p.yaml"
+    pfile.write_text(f"echo:\n  ros__parameters: {{marker_dir: '{marker}', exit_after_s: 1.0, exit_code: 0}}\n")
+    g = _graph(tmp_path, [{"name": "echo", "module": TEST_NODE, "params": str(pfile), "required": False}])
+    p = _launch(["--graph", str(g), "--namespace", "car2"])
+    try:
+        _wait_for(lambda: _pids(marker, "echo"), 30, "the node's marker (its marker_dir from the params file)")
+    finally:
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=30)
+    assert "namespace /car2" in out
+
+
 # ---- processes --------------------------------------------------------------------------------
 
 @pytest.mark.ros

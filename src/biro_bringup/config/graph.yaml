@@ -36,6 +36,7 @@ nodes:
       queue_depth: 5000               # reliable KEEP_LAST: ~2 s of a 20x replay if a reader stalls
     required: true
     role: can_source                  # started with source=log at --rate when --replay LOG
+    lifecycle: true                   # a managed node: the launcher configures it, activates it once the others are ready
   - name: elevation
     module: biro_elevation.node
     params: ../../biro_elevation/config/elevation.yaml   # the elevation engineer's documented file
