@@ -114,9 +114,11 @@ def open_client(scheduler: str | None, workers: int):
             raise BiroInputError(f"--scheduler {printable(scheduler, 200)}: cannot connect ({exc})") from None
     if workers < 1:
         raise BiroInputError(f"--workers {workers}: needs at least 1")
+    # localhost only; no dashboard, and the scheduler's health endpoint on a free port (not 8787 for all)
     cluster = LocalCluster(
         n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-        silence_logs=40, memory_limit="2GiB",
+        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"}, silence_logs=40,
+        memory_limit="2GiB",
     )
     client = Client(cluster)
     client._biro_cluster = cluster  # closed with the client

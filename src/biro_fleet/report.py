@@ -39,10 +39,16 @@ def _fig_trends(cars: list[CarHistory]) -> bytes:
     fig, axes = plots.new_figure(11.0, 7.2, rows=2, cols=2)
     palette = ["#d9731a", "#8e44ad", "#b03030", "#2a9d4a", "#1f3b73", "#c71585", "#008b8b", "#8b4513"]
     flagged = [c for c in cars if c.flags]
+    # over the date when every ride has one, else over the ride's number in the car's history
+    dated = all(_time(r.get("start_utc")) is not None for c in cars for r in c.rows)
+
+    def when(k: int, row: dict[str, Any]) -> Any:
+        return _time(row.get("start_utc")) if dated else k + 1
+
     for ax, p in zip(axes, TRACKED):
         scale, unit = SCALE[p]
         for c in sorted(cars, key=lambda c: bool(c.flags)):
-            pts = [(_time(r.get("start_utc")), r.get(p)) for r in c.rows if not r.get("error")]
+            pts = [(when(k, r), r.get(p)) for k, r in enumerate(c.rows) if not r.get("error")]
             pts = [(t, v * scale) for t, v in pts if t is not None and v is not None and math.isfinite(v)]
             if not pts:
                 continue
@@ -51,12 +57,14 @@ def _fig_trends(cars: list[CarHistory]) -> bytes:
                 col = palette[flagged.index(c) % len(palette)]
                 ax.plot(xs, ys, "-o", ms=3, lw=1.4, color=col, label=c.vehicle_id)
                 for f in c.flags:
-                    t = _time(f.from_utc)
+                    t = when(f.ride_index, c.rows[f.ride_index])
                     if t is not None and f.parameter == p:
                         ax.axvline(t, color=col, lw=0.8, ls="--")
             else:
                 ax.plot(xs, ys, "-", lw=0.6, color="#999999", alpha=0.6)
         ax.set_title(f"{LABEL[p]}{f' ({unit})' if unit and unit != '×' else ''} per ride")
+        if not dated:
+            ax.set_xlabel("ride (in the car's order)")
         ax.tick_params(axis="x", labelsize=7, rotation=20)
         ax.grid(alpha=0.3)
     if flagged:

@@ -217,6 +217,8 @@ def analyse_ride(path: str | Path, profile: str | None = None, digest: str | Non
         row["error"] = None
     except BiroInputError as exc:
         row["error"] = printable(" ".join(str(exc).split()), 400)
+    except OSError as exc:  # gone or unreadable between listing and reading
+        row["error"] = printable(f"{path}: cannot read ({exc.strerror or exc})", 400)
     except Exception as exc:  # noqa: BLE001 - one damaged ride must not stop a fleet; it is listed with why
         row["error"] = printable(f"internal error: {type(exc).__name__}: {exc}", 400)
         row["internal_error"] = True
