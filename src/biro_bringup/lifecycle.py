@@ -15,8 +15,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-# roles of graph.yaml whose node is a lifecycle node the launcher drives
-LIFECYCLE_ROLES = ("can_source",)
 # `ros2 lifecycle set` names -> lifecycle_msgs/msg/Transition constants (shutdown: by the current state)
 TRANSITIONS = {"configure": "TRANSITION_CONFIGURE", "cleanup": "TRANSITION_CLEANUP",
                "activate": "TRANSITION_ACTIVATE", "deactivate": "TRANSITION_DEACTIVATE",
@@ -28,8 +26,8 @@ class LifecycleError(RuntimeError):
 
 
 def is_driven(spec: Any) -> bool:
-    """A graph node (launcher.NodeSpec) whose transitions the launcher drives."""
-    return getattr(spec, "role", "") in LIFECYCLE_ROLES
+    """A graph node (launcher.NodeSpec) whose transitions the launcher drives: `lifecycle: true` in graph.yaml."""
+    return bool(getattr(spec, "lifecycle", False))
 
 
 def node_path(node: Any, name: str, timeout_s: float = 10.0, namespace: str = "") -> str:

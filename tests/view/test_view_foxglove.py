@@ -1,8 +1,8 @@
 """The live view: a WebSocket client speaking the Foxglove protocol receives the energy, advice and
 range topics of a replay, each advertised with its schema.
 
-A ride simulated on ECE-15 replays through the graph (`biro launch --graph G --replay`), G being
-graph.yaml plus the view node (the block `--view` adds). The client does what the Foxglove app
+A ride simulated on ECE-15 replays through the graph with `biro launch --view --replay` (the
+view moved to a free port by --params). The client does what the Foxglove app
 does: serverInfo, advertise (channels with schemaName/schemaEncoding/schema), subscribe, binary
 messageData (opcode 1, subscription id, log time, CDR payload). /biro/energy comes from the
 graph's dynamics node; /biro/advice and /biro/range are published by this test (the advice only
@@ -29,7 +29,6 @@ import yaml
 from biro_core.cli import main
 
 pytestmark = [pytest.mark.ros]
-GRAPH = Path(__file__).resolve().parents[2] / "src" / "biro_bringup" / "config" / "graph.yaml"
 WANT = ("/biro/energy", "/biro/advice", "/biro/range")
 
 
@@ -39,18 +38,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _graph_with_view(tmp: Path, port: int) -> Path:
-    """graph.yaml with absolute parameter paths and the view node on `port`."""
-    data = yaml.safe_load(GRAPH.read_text())
-    for node in data["nodes"]:
-        params = node.get("params") or []
-        params = [params] if isinstance(params, str) else params
-        node["params"] = [str((GRAPH.parent / p).resolve()) for p in params]
-    data["nodes"] = [n for n in data["nodes"] if n.get("role") != "view"]
-    data["nodes"].append({"name": "view", "module": "biro_bringup.view", "required": False, "ready": "subscribed",
-                          "params": [str(GRAPH.parent / "view.yaml")], "parameters": {"port": port}})
-    out = tmp / "graph_view.yaml"
-    out.write_text(yaml.safe_dump(data))
+def _view_params(tmp: Path, port: int) -> Path:
+    """A --params file moving the view to a free port (parallel test runs must not share 8765)."""
+    out = tmp / "params.yaml"
+    out.write_text(yaml.safe_dump({"view": {"ros__parameters": {"port": port}}}))
     return out
 
 
@@ -134,9 +125,9 @@ def test_foxglove_client_gets_energy_advice_and_range_with_schemas_from_a_replay
     log = tmp_path / "ride.log"
     assert main(["simulate", "--cycle", "ece15", "--csv", str(tmp_path / "r.csv"), "--can", str(log)]) == 0
     port = _free_port()
-    graph = _graph_with_view(tmp_path, port)
-    proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--graph", str(graph), "--replay",
-                             str(log), "--rate", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--view", "--params",
+                             str(_view_params(tmp_path, port)), "--replay", str(log), "--rate", "10"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     stop = threading.Event()
     pub = threading.Thread(target=_publish_advice_and_range, args=(stop,), daemon=True)
     pub.start()
@@ -172,3 +163,4 @@ def test_foxglove_client_gets_energy_advice_and_range_with_schemas_from_a_replay
     adv = store.deserialize_cdr(got["/biro/advice"][-1][1], "biro_interfaces/msg/Advice")
     assert (adv.mode, adv.advised_speed_mps) == ("eco", 7.5)
     assert "started view" in out
+    assert "can_bridge configured" in out and "can_bridge active" in out  # the launcher drove its lifecycle
