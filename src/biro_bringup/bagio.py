@@ -427,7 +427,11 @@ class RecorderConfig:
 
 
 def free_mb(path: Path) -> float:
-    """Free space for an unprivileged writer on the filesystem of `path`, MB."""
+    """Free space for an unprivileged writer on the filesystem of `path` (or of its nearest existing
+    parent: the record folder may not exist yet), MB."""
+    path = Path(path)
+    while not path.exists() and path != path.parent:
+        path = path.parent
     st = os.statvfs(path)
     return st.f_bavail * st.f_frsize / 1e6
 
@@ -634,7 +638,7 @@ class RideRecorder:
     def flush(self) -> None:
         """Write the pending chunk (if space allows; else close the bag and pause)."""
         self._last_flush = time.monotonic()
-        if self._writer is None or not self._space_ok():
+        if not self._space_ok() or self._writer is None:  # (checked paused too: that is how it resumes)
             return
         try:
             self._writer.flush()
