@@ -56,12 +56,12 @@ def measure(name: str, client, paths: list[Path], tmp: Path) -> dict:
     t0 = time.perf_counter()
     rows, stats = engine.analyse_rides(client, paths, out, progress=False)
     wall = time.perf_counter() - t0
-    cpu = sum(r["compute_s"] for r in rows) / len(rows)
+    cpu = sum(r.get("cpu_s", r["compute_s"]) for r in rows) / len(rows)
     res = {"name": name, "rides": len(rows), "wall_s": wall, "rides_per_s": len(rows) / wall,
            "cpu_s_per_ride": cpu, "peak_rss_mb": worker_peak_rss_mb(client), "failed": stats.failed,
            "workers": stats.workers}
     print(f"{name:<38} {res['rides_per_s']:6.2f} rides/s  ({len(rows)} rides in {wall:5.1f} s, "
-          f"{cpu:.2f} s per ride in the task, worker peak {res['peak_rss_mb']:.0f} MB, load {os.getloadavg()[0]:.1f})")
+          f"{cpu:.2f} CPU s per ride in the task, worker peak {res['peak_rss_mb']:.0f} MB, load {os.getloadavg()[0]:.1f})")
     return res
 
 

@@ -182,7 +182,7 @@ def empty_row(path: str | Path, digest: str | None, error: str) -> dict[str, Any
 def analyse_ride(path: str | Path, profile: str | None = None, digest: str | None = None) -> dict[str, Any]:
     """Everything `biro fleet` keeps of one ride, as a JSON-ready dict; a ride that fails gets its reason in
     `error` (never raises for bad input). `digest`: its content hash when the caller has it already."""
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     row = empty_row(path, digest, "")
     try:
         row["content_hash"] = digest or content_hash(path)
@@ -223,5 +223,6 @@ def analyse_ride(path: str | Path, profile: str | None = None, digest: str | Non
         row["error"] = printable(f"internal error: {type(exc).__name__}: {exc}", 400)
         row["internal_error"] = True
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
-    row["compute_s"] = round(time.perf_counter() - started, 4)
+    row["compute_s"] = round(time.perf_counter() - started, 4)  # wall time in the task
+    row["cpu_s"] = round(time.process_time() - cpu_started, 4)  # CPU time of it (the machine may be shared)
     return row

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from biro_fleet import engine
 from biro_fleet.cli import analyse_fleet
 
 BIRO = Path(sys.executable).with_name("biro")
@@ -28,7 +27,8 @@ def _some_rides(fleet: Path, dest: Path, cars: int, per_car: int) -> list[Path]:
     return out
 
 
-def test_worker_killed_mid_run_its_tasks_rerun_and_no_ride_counted_twice(small_fleet: Path, tmp_path: Path) -> None:
+def test_worker_killed_mid_run_its_tasks_rerun_and_no_ride_counted_twice(small_fleet: Path, tmp_path: Path,
+                                                                        fleet_client) -> None:
     rides = _some_rides(small_fleet, tmp_path / "rides", cars=2, per_car=3)
     killed: dict[str, object] = {}
 
@@ -43,12 +43,12 @@ def test_worker_killed_mid_run_its_tasks_rerun_and_no_ride_counted_twice(small_f
         killed.update(pid=pid, keys=set(keys), after=done)
         os.kill(pid, signal.SIGKILL)  # the worker process dies mid-task (its nanny starts a new one)
 
-    client = engine.open_client(None, 2)
+    fleet_client.wait_for_workers(2, timeout=120)
     try:
-        res = analyse_fleet([tmp_path / "rides"], tmp_path / "out", client=client, progress=False,
+        res = analyse_fleet([tmp_path / "rides"], tmp_path / "out", client=fleet_client, progress=False,
                             on_result=kill_a_busy_worker)
     finally:
-        engine.close_client(client)
+        fleet_client.wait_for_workers(2, timeout=120)  # the nanny has started a new worker for the others
     assert killed, "no worker was busy to kill"
     assert res.stats.computed == len(rides) and res.stats.failed == 0
     ids = [r["ride_id"] for r in res.rows]
