@@ -82,7 +82,8 @@ def _ride(path, seed: int, model: Model, temp_c: float) -> None:
 
 def test_biro_fit_recovers_the_loss_map_and_road_load(tmp_path):
     truth = _model(gear_ratio=9.665, **TRUE)
-    truth.values["road_load"]["f2_n_s2_per_m2"] = 0.20
+    # f0, f1 are held in the fit below: the truth uses the start's values, so only the freed ones are tested
+    truth.values["road_load"].update(f0_n=105.0, f1_n_s_per_m=6.6, f2_n_s2_per_m2=0.20)
     truth.values["inertia"]["rotating_mass_factor"] = 1.20
     paths = []
     for seed in range(4):
