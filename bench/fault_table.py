@@ -1,0 +1,490 @@
+"""Fault injection on the running graph (issue 13 item 1): `kill -9` nodes at random moments of a
+replayed ride and account for everything. Prints the fault table (and `--md` writes it as Markdown).
+
+    .venv/bin/python bench/fault_table.py            # the full matrix, ~4 replays at 5x, ~4 min
+    .venv/bin/python bench/fault_table.py --quick    # what CI runs (tests/faults/test_kill_nodes.py)
+
+One replay (`biro launch --replay ride.log --rate R --record DIR`) per scenario; an observer node
+in this process follows /clock (ride time) and each node's output stream, and kills the planned
+nodes when the ride clock reaches their (seeded, random) moment. For every kill:
+
+- restarted in N s: from the kill to the node's output flowing again (wall time): the first
+  /biro/energy, /biro/elevation or /biro/advice message, or for the recorder its new bag, after
+  the kill. The launcher's restart policy (backoff) plus the node's start-up.
+- state restored: the dynamics node's SOC and energy counters come back only when the saved
+  state passes its sanity check (biro_core.live.LiveEstimator.restore): the table quotes the
+  node's own line, "resumed from ..." or "saved state rejected: <why>". One scenario corrupts the
+  saved state while the node is down to show the rejection.
+- bag readable: every bag of the run opens with `biro export` (rows) and is read to its end.
+- gap Wh: the battery energy (V*I from the log's own BMS frames, biro_can_bridge.telemetry) of
+  the ride stretch the node missed. For the dynamics node the stretch runs from the ride time of
+  the state it restores (its state file at the kill: what it counted after its last save died
+  with it) to its first estimate after the restart; the run then checks the accounting: final
+  measured energy + the gaps = the ride's total up to the last estimate (nothing silently lost,
+  nothing counted twice), to within 1 s of driving per restart (an estimate's half-window) and 1 %.
+  For the recorder the stretch is
+  the ride time between its two bags; the energy in the bags + the gaps = the total.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+MODULES = {"can_bridge": "biro_can_bridge.node", "elevation": "biro_elevation.node",
+           "dynamics": "biro_dynamics.node", "recorder": "biro_bringup.recorder", "mpc": "biro_mpc.node"}
+STREAMS = {"elevation": "/biro/elevation", "dynamics": "/biro/energy", "mpc": "/biro/advice",
+           "can_bridge": "/biro/motor"}
+RESTART_AIM_S = 3.0
+SAVE_PERIOD_S = 0.2  # the dynamics node's state_save_period_s in these runs (wall time)
+
+
+@dataclass
+class Fault:
+    """Kill `nodes` (at once) when the ride clock is `at_s` seconds into the ride."""
+
+    at_s: float
+    nodes: tuple[str, ...]
+    corrupt_state: bool = False  # dynamics: make its saved SOC insane while it is down
+
+
+@dataclass
+class Row:
+    fault: str
+    node: str
+    at_s: float
+    restarted_s: float = math.nan
+    state: str = ""
+    bag_readable: str = ""
+    gap_wh: float = math.nan
+    note: str = ""
+
+
+@dataclass
+class Run:
+    rows: list[Row] = field(default_factory=list)
+    launcher_rc: int | None = None
+    total_wh: float = math.nan
+    measured_wh: float = math.nan
+    accounted_wh: float = math.nan  # measured + dynamics gaps
+    bag_wh: float = math.nan
+    bag_accounted_wh: float = math.nan  # energy in the bags + recorder gaps
+    bag_total_wh: float = math.nan  # the log's energy over the stretch the bags cover
+    tolerance_wh: float = math.nan
+    output: str = ""
+    energy: list = field(default_factory=list)  # (stamp s, measured J, arrival monotonic s) per estimate
+    bags: list[Path] = field(default_factory=list)
+
+
+def make_ride_log(folder: Path, duration_s: float = 100.0, seed: int = 3) -> Path:
+    """A simulated ride that keeps moving (6..14 m/s, no long stop: one bag per recorder life) as a
+    candump log, through `biro simulate --can`."""
+    log = folder / f"ride_{duration_s:g}s.log"
+    if not log.exists():
+        t = np.arange(0.0, duration_s + 1e-9, 1.0)
+        v = 10.0 + 4.0 * np.sin(t / 7.0) * np.minimum(1.0, t / 10.0)
+        v[0] = 0.0
+        cycle = folder / "cycle.csv"
+        cycle.write_text("t_s,speed_mps\n" + "".join(f"{a:g},{b:.3f}\n" for a, b in zip(t, v)))
+        r = subprocess.run([sys.executable, "-m", "biro_core.cli", "simulate", "--cycle", str(cycle), "--seed",
+                            str(seed), "--csv", str(log.with_suffix(".csv")), "--can", str(log)],
+                           capture_output=True, text=True, timeout=120)
+        if r.returncode:
+            raise RuntimeError(r.stderr)
+    return log
+
+
+def battery_series(log: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(bus time s, battery power W, positive discharging) from the log's BMS frames."""
+    from biro_can_bridge.telemetry import read_log_telemetry
+
+    tel = read_log_telemetry(log)
+    c = tel.columns
+    t0 = float(tel.meta.get("start_epoch_s", "nan")) if "start_epoch_s" in tel.meta else math.nan
+    if not math.isfinite(t0):
+        from datetime import datetime
+
+        t0 = datetime.fromisoformat(tel.meta["start_utc"].replace("Z", "+00:00")).timestamp()
+    return c["t_s"] + t0, c["battery_voltage_v"] * c["battery_current_a"]
+
+
+def energy_wh(t: np.ndarray, p: np.ndarray, t_from: float = -math.inf, t_to: float = math.inf) -> float:
+    """∫ p dt over [t_from, t_to] (trapezoid on the samples inside, ends interpolated), in Wh."""
+    if not t_to > t_from:
+        return 0.0
+    inside = (t > t_from) & (t < t_to)
+    tt, pp = t[inside], p[inside]
+    ends_t = [x for x in (t_from, t_to) if t[0] <= x <= t[-1]]
+    if ends_t:
+        tt = np.concatenate([tt, ends_t])
+        pp = np.concatenate([pp, np.interp(ends_t, t, p)])
+        order = np.argsort(tt)
+        tt, pp = tt[order], pp[order]
+    return float(np.trapezoid(pp, tt)) / 3600.0 if len(tt) > 1 else 0.0
+
+
+def _children(pid: int) -> dict[int, str]:
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            if int(stat[1]) == pid:
+                out[int(d.name)] = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+def _node_pid(launcher: int, node: str) -> int | None:
+    for pid, cmd in _children(launcher).items():
+        if f" -m {MODULES[node]} " in f" {cmd} ":
+            return pid
+    return None
+
+
+class Observer:
+    """An rclpy node of this process: ride clock, and when each node's output last arrived."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from rosgraph_msgs.msg import Clock
+
+        from biro_interfaces.msg import ElevationEstimate, EnergyEstimate, MotorState
+
+        self.ctx = Context()
+        rclpy.init(args=[], context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("fault_observer", context=self.ctx)
+        self.ride_t = math.nan  # last /clock, s
+        self.arrivals: dict[str, list[float]] = {n: [] for n in STREAMS}
+        self.energy: list[tuple[float, float]] = []  # (stamp s, measured J) of every estimate
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        types = {"/biro/energy": EnergyEstimate, "/biro/elevation": ElevationEstimate, "/biro/motor": MotorState}
+        try:
+            from biro_interfaces.msg import Advice
+
+            types["/biro/advice"] = Advice
+        except ImportError:
+            pass
+        for node, topic in STREAMS.items():
+            if topic in types:
+                self.node.create_subscription(types[topic], topic, lambda m, n=node: self._on(n, m), qos)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def _on_clock(self, m) -> None:
+        self.ride_t = m.clock.sec + 1e-9 * m.clock.nanosec
+
+    def _on(self, node: str, m) -> None:
+        self.arrivals[node].append(time.monotonic())
+        if node == "dynamics":
+            self.energy.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.measured_energy_j,
+                                self.arrivals[node][-1]))
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+def _bags(record: Path) -> list[Path]:
+    return sorted(p.parent for p in record.glob("ride_*/metadata.yaml"))
+
+
+def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.0, name: str = "",
+                 out=print) -> Run:
+    """Replay `log` through the graph, inject `faults`, and fill the table rows."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    record = workdir / "bags"
+    state = workdir / "dyn_state.json"
+    params = workdir / "params.yaml"
+    params.write_text(f"dynamics:\n  ros__parameters:\n    state_file: {state}\n"
+                      f"    state_save_period_s: {SAVE_PERIOD_S}\n")  # restart policy: graph.yaml's own
+    obs = Observer()
+    run = Run()
+    proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate",
+                             str(rate), "--record", str(record), "--params", str(params)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    t_bus, p_bus = battery_series(log)
+    ride0 = float(t_bus[0])
+    kills: list[tuple[Fault, float, dict | None]] = []  # (fault, wall time of the kill, dynamics' saved state)
+    pending = sorted(faults, key=lambda f: f.at_s)
+    bag_seen: dict[str, float] = {}  # bag folder -> when it first appeared (monotonic)
+    try:
+        deadline = time.monotonic() + 600
+        while proc.poll() is None and time.monotonic() < deadline:
+            obs.spin(0.05)
+            for b in record.glob("ride_*"):
+                bag_seen.setdefault(b.name, time.monotonic())
+            if pending and math.isfinite(obs.ride_t) and obs.ride_t - ride0 >= pending[0].at_s:
+                f = pending.pop(0)
+                pids = {n: _node_pid(proc.pid, n) for n in f.nodes}
+                for n, pid in pids.items():
+                    if pid is None:
+                        raise RuntimeError(f"{n} is not running at {f.at_s} s (launcher children: "
+                                           f"{_children(proc.pid)})")
+                    os.kill(pid, signal.SIGKILL)
+                saved = None
+                if "dynamics" in f.nodes and state.exists():  # what the restarted node will restore
+                    import json
+
+                    try:
+                        saved = json.loads(state.read_text())
+                    except ValueError:
+                        saved = None
+                kills.append((f, time.monotonic(), saved))
+                out(f"  killed {'+'.join(f.nodes)} at ride {f.at_s:.1f} s")
+                if f.corrupt_state and "dynamics" in f.nodes:
+                    time.sleep(0.1)
+                    state.write_text(state.read_text().replace('"modeled_soc": 0.', '"modeled_soc": 7.'))
+        obs.spin(0.5)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=60)
+        reader.join(timeout=10)
+        obs.close()
+    run.launcher_rc = proc.returncode
+    run.output = "".join(lines)
+    run.energy = list(obs.energy)
+    run.bags = _bags(record)
+    readable = {b: _bag_readable(b) for b in run.bags}
+    all_readable = all(ok for ok, _ in readable.values())
+    restore_lines = [ln for ln in run.output.splitlines() if "resumed from" in ln or "saved state rejected" in ln
+                     or "no saved state" in ln]
+    bag_starts = _bag_first_stamps(run.bags)
+    energy = list(obs.energy)  # in arrival order
+    dyn_gaps: list[tuple[float, float]] = []
+    rec_gaps: list[tuple[float, float]] = []
+    n_dyn = 0
+    for f, t_kill, saved in kills:
+        label = name or "+".join(f.nodes)
+        for n in f.nodes:
+            row = Row(label, n, f.at_s)
+            if n in STREAMS:
+                after = [t for t in obs.arrivals[n] if t > t_kill + 0.2]
+                row.restarted_s = after[0] - t_kill if after else math.nan
+            elif n == "recorder":
+                later = sorted(t for t in bag_seen.values() if t > t_kill)
+                row.restarted_s = later[0] - t_kill if later else math.nan
+            if n == "dynamics":
+                n_dyn += 1
+                # restore_lines[0] is the first start's
+                row.state = restore_lines[n_dyn] if len(restore_lines) > n_dyn else "(no restore line)"
+                row.state = _short_state(row.state)
+                # The gap: from the ride time of the state the node restores (its file at the kill;
+                # the counters since its last save die with it) to its first estimate after the restart
+                # (a restored state rejected by the sanity check: the whole ride before is a gap).
+                new = [e for e in energy if e[2] > t_kill + 0.2]
+                restored = row.state.startswith("yes")
+                a = float(saved["t_last"]) if restored and saved else float(t_bus[0])
+                if new:
+                    b = new[0][0]
+                    dyn_gaps.append((a, b))
+                    row.gap_wh = energy_wh(t_bus, p_bus, a, b)
+                    row.note = (f"not counted: ride {a - ride0:.1f}-{b - ride0:.1f} s (saved state to first estimate "
+                                f"after the restart; ride clock at the kill {f.at_s:.1f} s)")
+            elif n == "recorder":
+                row.state = "previous bag repaired/closed" if all_readable else "previous bag unreadable"
+                k = _bag_gap(run.bags, bag_starts, t_kill, obs)
+                if k is not None:
+                    rec_gaps.append(k)
+                    row.gap_wh = energy_wh(t_bus, p_bus, *k)
+                    row.note = f"not recorded: ride {k[0] - ride0:.1f}-{k[1] - ride0:.1f} s"
+            elif n == "elevation":
+                row.state = "no persisted state (re-converges from the DEM / GNSS)"
+                row.gap_wh = 0.0
+                row.note = "energy counting goes on (slope held, then flat road assumed)"
+            else:
+                row.state = "no persisted state"
+            row.bag_readable = "yes" if all_readable else "NO: " + "; ".join(
+                f"{b.name}: {why}" for b, (ok, why) in readable.items() if not ok)
+            run.rows.append(row)
+    if energy:
+        last_stamp = max(e[0] for e in energy)
+        run.total_wh = energy_wh(t_bus, p_bus, t_bus[0], last_stamp)
+        run.measured_wh = max(energy)[1] / 3600.0
+        run.accounted_wh = run.measured_wh + sum(energy_wh(t_bus, p_bus, a, b) for a, b in dyn_gaps)
+        # per restart up to one estimate's smoothing half-window (1 s of ride) counted before the
+        # first estimate after it, plus the trapezoid ends: 1 % of the total
+        p_max = float(np.nanmax(np.abs(p_bus)))
+        run.tolerance_wh = n_dyn * p_max * 1.0 / 3600.0 + 0.01 * run.total_wh
+    run.bag_wh = sum(_bag_energy_wh(b) for b in run.bags)
+    if bag_starts:  # the ride stretch the bags cover, first to last battery message
+        run.bag_total_wh = energy_wh(t_bus, p_bus, min(a for a, _b in bag_starts.values()),
+                                     max(b for _a, b in bag_starts.values()))
+    run.bag_accounted_wh = run.bag_wh + sum(energy_wh(t_bus, p_bus, a, b) for a, b in rec_gaps)
+    return run
+
+
+def _short_state(line: str) -> str:
+    m = re.search(r"(resumed from \S+?: .*|saved state rejected: .*|no saved state.*)$", line.strip())
+    text = m.group(1) if m else line.strip()
+    text = re.sub(r"resumed from \S+", "yes: resumed", text)
+    return text.replace("saved state rejected", "no: rejected")
+
+
+def _bag_first_stamps(bags: list[Path]) -> dict[Path, tuple[float, float]]:
+    """Per bag: (first, last) header stamp of /biro/battery, s."""
+    out = {}
+    for b in bags:
+        try:
+            from biro_bringup.bagio import read_messages
+
+            st = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _t, _ty, _b, m in
+                  read_messages(b, ["/biro/battery"])]
+            if st:
+                out[b] = (min(st), max(st))
+        except Exception:  # an unreadable bag shows in bag_readable
+            continue
+    return out
+
+
+def _bag_gap(bags, spans, t_kill, obs) -> tuple[float, float] | None:
+    """The ride stretch between the bag the recorder was writing when killed and its next one."""
+    ordered = [spans[b] for b in bags if b in spans]
+    for (a0, a1), (b0, _b1) in zip(ordered, ordered[1:]):
+        if b0 - a1 > 0.1:
+            ordered.remove((a0, a1))  # each gap once
+            return a1, b0
+    return None
+
+
+def _bag_energy_wh(bag: Path) -> float:
+    from biro_bringup.bagio import read_messages
+
+    t, p = [], []
+    try:
+        for _t, _ty, _b, m in read_messages(bag, ["/biro/battery"]):
+            t.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)
+            p.append(m.voltage * -m.current)  # ROS: current negative when discharging
+    except Exception:
+        return math.nan
+    if len(t) < 2:
+        return 0.0
+    order = np.argsort(t)
+    return float(np.trapezoid(np.asarray(p)[order], np.asarray(t)[order])) / 3600.0
+
+
+def _bag_readable(bag: Path) -> tuple[bool, str]:
+    from biro_bringup.bagio import read_messages
+    from biro_bringup.export import bag_to_telemetry
+
+    try:
+        n = sum(1 for _ in read_messages(bag))
+        rows = len(bag_to_telemetry(bag))
+    except Exception as exc:
+        return False, f"{type(exc).__name__}: {exc}"
+    return True, f"{n} messages, {rows} rows"
+
+
+def format_table(rows: list[Row], md: bool = False) -> str:
+    head = ["fault", "node", "at ride s", "restarted in s", "state restored (sanity check)", "bags readable",
+            "gap Wh", "note"]
+    body = [[r.fault, r.node, f"{r.at_s:.1f}",
+             "-" if math.isnan(r.restarted_s) else f"{r.restarted_s:.2f}"
+             + ("" if r.restarted_s <= RESTART_AIM_S else " (> 3 s aim)"),
+             r.state, r.bag_readable, "-" if math.isnan(r.gap_wh) else f"{r.gap_wh:.2f}", r.note] for r in rows]
+    if md:
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(c.replace("|", "/") for c in row) + " |" for row in body]
+        return "\n".join(lines)
+    widths = [max(len(h), *(len(r[i]) for r in body)) if body else len(h) for i, h in enumerate(head)]
+    fmt = "  ".join(f"{{:{w}}}" for w in widths)
+    return "\n".join([fmt.format(*head)] + [fmt.format(*r) for r in body])
+
+
+def scenarios(rng: random.Random, duration_s: float, quick: bool) -> list[tuple[str, list[Fault]]]:
+    """Random moments in the middle 70 % of the ride, a few seconds apart (a restart takes ~2 s)."""
+    def moments(k: int, hi: float = 0.85) -> list[float]:
+        lo, hi = 0.15 * duration_s, hi * duration_s
+        step = (hi - lo) / k
+        return [lo + i * step + rng.uniform(0.1, 0.6) * step for i in range(k)]
+
+    if quick:  # done by 60 % of the ride: a node slow to restart on a loaded machine is back before the end
+        m = moments(3, 0.6)
+        return [("one by one, then two at once", [Fault(m[0], ("elevation",)), Fault(m[1], ("recorder",)),
+                                                  Fault(m[2], ("dynamics", "elevation"))])]
+    m1, m2, m3 = moments(4), moments(3), moments(2)
+    return [
+        ("each in turn", [Fault(m1[0], ("elevation",)), Fault(m1[1], ("dynamics",)), Fault(m1[2], ("recorder",)),
+                          Fault(m1[3], ("dynamics",))]),
+        ("two at once", [Fault(m2[0], ("dynamics", "recorder")), Fault(m2[1], ("elevation", "dynamics")),
+                         Fault(m2[2], ("elevation", "recorder"))]),
+        ("state corrupted while down", [Fault(m3[0], ("dynamics",), corrupt_state=True),
+                                        Fault(m3[1], ("dynamics", "recorder"))]),
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="only the CI scenario")
+    ap.add_argument("--seed", type=int, default=13)
+    ap.add_argument("--rate", type=float, default=3.0)
+    ap.add_argument("--duration", type=float, default=100.0, help="ride length, s")
+    ap.add_argument("--only", help="one scenario: kill these nodes (comma-separated) at random moments")
+    ap.add_argument("--md", type=Path, help="also write the table as Markdown to this file")
+    ap.add_argument("--keep", type=Path, help="work in this folder and keep it (bags, launcher output)")
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import conftest  # noqa: F401 - a ROS domain of our own (flock), LOCALHOST, a temp log dir
+    rng = random.Random(args.seed)
+    rows: list[Row] = []
+    checks: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="biro-faults-") as tmp_dir:
+        tmp = str(args.keep) if args.keep else tmp_dir
+        Path(tmp).mkdir(parents=True, exist_ok=True)
+        log = make_ride_log(Path(tmp), args.duration)
+        t_bus, _p = battery_series(log)
+        plan = scenarios(rng, float(t_bus[-1] - t_bus[0]), args.quick)
+        if args.only:
+            plan = [(args.only, [Fault(0.5 * float(t_bus[-1] - t_bus[0]), tuple(args.only.split(",")))])]
+        for i, (name, faults) in enumerate(plan):
+            print(f"scenario {name!r}:", flush=True)
+            work = Path(tmp) / f"s{i}"
+            work.mkdir(exist_ok=True)
+            run = run_scenario(log, faults, work, rate=args.rate, name=name)
+            (work / "launch.out").write_text(run.output)
+            (work / "energy.txt").write_text("".join(f"{a:.3f} {s:.3f} {e:.1f}\n" for s, e, a in run.energy))
+            rows += run.rows
+            checks.append(f"{name}: launcher exit {run.launcher_rc}; measured {run.measured_wh:.2f} Wh + "
+                          f"dynamics gaps = {run.accounted_wh:.2f} Wh vs ride total {run.total_wh:.2f} Wh "
+                          f"(tolerance {run.tolerance_wh:.2f}); bags {run.bag_wh:.2f} Wh + recorder gaps = "
+                          f"{run.bag_accounted_wh:.2f} Wh vs {run.bag_total_wh:.2f} Wh in the log over the bags' span")
+    table = format_table(rows)
+    print(table)
+    print("\n".join(checks))
+    if args.md:
+        args.md.write_text(format_table(rows, md=True) + "\n\n" + "\n".join(f"- {c}" for c in checks) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

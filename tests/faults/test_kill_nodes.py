@@ -1,0 +1,60 @@
+"""Fault injection in CI (issue 13 item 1): one replayed ride, kill -9 of the elevation node, then
+the recorder, then the dynamics and elevation nodes at once, each at a seeded random moment. The
+full matrix (every node in turn, pairs, a corrupted saved state) is bench/fault_table.py; this is
+its --quick scenario (~60 s on a loaded 2-core machine).
+
+Checked against independent truth: the ride's battery energy integrated from the log's own BMS
+frames. Every killed node is restarted and its output flows again; the dynamics node resumes its
+counters after the sanity check; every bag reads to its end and exports; the energy the dynamics
+node missed while down is a reported gap, and measured + gap = the ride's total (nothing lost
+silently, nothing counted twice); the bags' energy + the recorder's gap = the log's.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import random
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+BENCH = Path(__file__).resolve().parents[2] / "bench" / "fault_table.py"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("fault_table", BENCH)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["fault_table"] = mod  # (dataclasses look their module up)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.timeout(300)
+def test_kill_9_one_by_one_then_two_at_once(tmp_path: Path) -> None:
+    pytest.importorskip("rclpy")
+    ft = _bench()
+    log = ft.make_ride_log(tmp_path, 100.0)
+    t_bus, _p = ft.battery_series(log)
+    [(name, faults)] = ft.scenarios(random.Random(13), float(t_bus[-1] - t_bus[0]), quick=True)
+    run = ft.run_scenario(log, faults, tmp_path / "run", rate=3.0, name=name)
+    print("\n" + ft.format_table(run.rows))
+    assert run.launcher_rc == 0, run.output[-3000:]
+    killed = [n for f in faults for n in f.nodes]
+    assert [r.node for r in run.rows] == killed
+    assert run.output.count("was killed by SIGKILL; restarting in") == len(killed)
+    for r in run.rows:
+        assert math.isfinite(r.restarted_s), f"{r.node} never came back: {run.output[-2000:]}"
+        assert r.bag_readable == "yes", r.bag_readable
+    dyn = next(r for r in run.rows if r.node == "dynamics")
+    assert dyn.state.startswith("yes: resumed"), dyn.state
+    assert dyn.gap_wh > 0.0  # the node was down while the car drove: that energy is a gap ...
+    # ... and measured + gap is the ride's total: not lost silently, not counted twice
+    assert run.accounted_wh == pytest.approx(run.total_wh, abs=run.tolerance_wh)
+    assert run.measured_wh < run.total_wh - 0.5 * dyn.gap_wh
+    rec = next(r for r in run.rows if r.node == "recorder")
+    assert rec.gap_wh > 0.0 and len(run.bags) == 2
+    assert run.bag_accounted_wh == pytest.approx(run.bag_total_wh, rel=0.01)
