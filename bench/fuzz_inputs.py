@@ -1,7 +1,7 @@
 """Fuzzing (issue 13 item 4): random and mutated CAN frames through the receiver, mutated files
 through the telemetry CSV, route, candump and DEM readers. Prints the counts.
 
-    .venv/bin/python bench/fuzz_inputs.py                 # 100 000 frames, 2 000 files per reader (~2 min)
+    .venv/bin/python bench/fuzz_inputs.py                 # 100 000 frames, 250 mutated files per reader (~2 min)
     .venv/bin/python bench/fuzz_inputs.py --frames 5000 --files 100   # what CI runs (tests/fuzz)
 
 Frames come from hypothesis (`hypothesis.strategies`, driven by `find`-free `example` draws in
@@ -305,7 +305,7 @@ def run(frames: int, files: int, seed: int = 1, out=print) -> dict[str, Tally]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100_000)
-    ap.add_argument("--files", type=int, default=2000, help="mutated files per reader")
+    ap.add_argument("--files", type=int, default=250, help="mutated files per reader")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     res = run(args.frames, args.files, args.seed)

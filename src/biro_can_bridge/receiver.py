@@ -34,6 +34,16 @@ from biro_can_bridge.timeouts import TimeoutTracker, default_timeouts
 # diagnostic_msgs/DiagnosticStatus levels, repeated here so the core needs no ROS
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
+# SocketCAN error frames (linux/can/error.h): the class bits of the id, the controller detail in data[1]
+CAN_ERR_CLASSES = {0x001: "tx_timeout", 0x002: "lost_arbitration", 0x004: "controller", 0x008: "protocol",
+                   0x010: "transceiver", 0x020: "no_ack", 0x040: "bus_off", 0x080: "bus_error", 0x100: "restarted"}
+CAN_ERR_CRTL_WARNING, CAN_ERR_CRTL_PASSIVE, CAN_ERR_CRTL_ACTIVE = 0x0C, 0x30, 0x40
+
+
+def error_classes(msg: can.Message) -> list[str]:
+    """The error classes a SocketCAN error frame carries (empty: a generic error frame)."""
+    return [name for bit, name in CAN_ERR_CLASSES.items() if int(msg.arbitration_id) & bit]
+
 
 class TransmitForbidden(RuntimeError):
     """Raised by any attempt to send on a vehicle bus through the bridge."""
@@ -172,6 +182,11 @@ class BusSource:
             self.restarts += 1
             self._events.append(Event("bus_restart", self.name, str(self.restarts), f"{self.name}: bus recreated"))
         return True
+
+    def restart(self, reason: str) -> None:
+        """Close the bus and open it again after the back-off (bus-off: the controller left the
+        bus; with `restart-ms` the kernel brings it back, a new socket then reads it again)."""
+        self._fail("bus", RuntimeError(reason))
 
     def recv(self, timeout: float) -> can.Message | None:
         if not self._ensure():
@@ -355,6 +370,8 @@ class Receiver:
         self.unknown_ids: collections.Counter[int] = collections.Counter()
         self.unknown_frames = 0
         self.error_frames = 0
+        self.error_kinds: collections.Counter[str] = collections.Counter()  # per SocketCAN error class
+        self.bus_state = "active"  # active | warning | passive | bus_off (from the error frames)
         self.remote_frames = 0
         self.clock_jumps = 0
         self.clock_gaps = 0
@@ -396,6 +413,35 @@ class Receiver:
         self._last_raw = max(self._last_raw, raw)
         return raw + self._offset
 
+    def _error_frame(self, msg: can.Message, t: float) -> None:
+        """Count an error frame by class, follow the controller state, and on bus-off recreate the
+        bus (with back-off) and say so."""
+        self.error_frames += 1
+        kinds = error_classes(msg) or ["error_frame"]
+        self.error_kinds.update(kinds)
+        data = bytes(msg.data or b"")
+        ctrl = data[1] if len(data) > 1 else 0
+        old = self.bus_state
+        if "bus_off" in kinds:
+            self.bus_state = "bus_off"
+        elif "restarted" in kinds or "controller" in kinds and ctrl & CAN_ERR_CRTL_ACTIVE:
+            self.bus_state = "active"
+        elif "controller" in kinds and ctrl & CAN_ERR_CRTL_PASSIVE:
+            self.bus_state = "passive"
+        elif "controller" in kinds and ctrl & CAN_ERR_CRTL_WARNING:
+            self.bus_state = "warning"
+        if self.bus_state != old or self.error_kinds[kinds[0]] == 1:
+            self._event("error_frame", "bus", ",".join(kinds),
+                        f"CAN error frame ({', '.join(kinds)}); controller {old} -> {self.bus_state}", t)
+        if self.bus_state == "bus_off" and old != "bus_off":
+            restart = getattr(self.source, "restart", None)
+            if callable(restart):
+                restart("bus-off (error frame): recreating the bus")
+            elif isinstance(self.source, MultiSource):  # the bus the frame came from (all if unknown)
+                mine = [src for src in self.source.sources if src.name == msg.channel] or self.source.sources
+                for src in mine:
+                    src.restart("bus-off (error frame): recreating the bus")
+
     def _event(self, kind: str, what: str, value: str, reason: str, t: float = math.nan,
                frame_id: int | None = None) -> None:
         self.events.append(Event(kind, what, value, reason, t, frame_id))
@@ -427,9 +473,11 @@ class Receiver:
                             msg.arbitration_id)
             return None
         if dec.status == "error_frame":
-            self.error_frames += 1
-            self._event("error_frame", "frame", "", "CAN error frame", t)
+            self._error_frame(msg, t)
             return None
+        if self.bus_state == "bus_off":  # frames again: the controller is back on the bus
+            self.bus_state = "active"
+            self._event("recovered", "bus", "active", "frames received again after bus-off", t)
         if dec.status == "remote_frame":
             self.remote_frames += 1
             return None
@@ -576,6 +624,10 @@ class Receiver:
         level, summary = OK, "receiving"
         if not up:
             level, summary = ERROR, f"bus down, recreating ({errors} error(s))"
+        elif self.bus_state == "bus_off":
+            level, summary = ERROR, "bus off: the CAN controller left the bus; recreating the bus"
+        elif self.bus_state in ("warning", "passive"):
+            level, summary = WARN, f"CAN controller error-{self.bus_state}"
         elif self.clock_jumps or restarts or self.log_issues or self.unknown_frames:
             level, summary = WARN, "receiving with problems (see values)"
         if self.frames == 0:
@@ -586,6 +638,8 @@ class Receiver:
             "unknown_id_frames": str(self.unknown_frames),
             "unknown_ids": " ".join(f"0x{i:X}" for i, _ in self.unknown_ids.most_common(10)),
             "error_frames": str(self.error_frames),
+            "error_classes": " ".join(f"{k}={v}" for k, v in sorted(self.error_kinds.items())),
+            "controller_state": self.bus_state,
             "bus_errors": str(errors),
             "bus_restarts": str(restarts),
             "last_bus_error": str(getattr(src, "last_error", "")),

@@ -14,6 +14,7 @@ from can_rides import make_ride
 
 from biro_can_bridge.codec import Codec
 from biro_can_bridge.receiver import (
+    ERROR,
     OK,
     STALE,
     WARN,
@@ -253,3 +254,109 @@ def test_nan_timestamp_is_stamped_not_dropped() -> None:
     s = rx.feed(_frame(codec, "BMS_PACK", math.nan, PackVoltage=47.0))
     assert s is not None and s.bus_time == 5.0 and s.signals["PackVoltage"] == pytest.approx(47.0)
     assert rx.bad_timestamps == 1
+
+
+def _error_frame(t: float, cls: int, ctrl: int = 0) -> can.Message:
+    """A SocketCAN error frame: class bits in the id, controller detail in data[1]."""
+    return can.Message(timestamp=t, arbitration_id=cls, is_error_frame=True, is_extended_id=False,
+                       data=bytes([0, ctrl, 0, 0, 0, 0, 0, 0]))
+
+
+def test_error_frames_and_bus_off_are_counted_and_the_bus_recreated() -> None:
+    """Noise (protocol/bus errors), the controller going error-passive, then bus-off: each counted
+    by class, bus-off is ERROR on /diagnostics and the bus is recreated with back-off; frames
+    after it bring the bus back to active."""
+    codec = Codec()
+    now = [0.0]
+    script: list[list[can.Message]] = [[
+        _frame(codec, "BMS_PACK", 0.0, PackVoltage=48.0),
+        _error_frame(0.01, 0x008 | 0x080),  # protocol violation + bus error (noise)
+        _error_frame(0.02, 0x004, 0x20),  # controller: RX error-passive
+        _error_frame(0.03, 0x040),  # bus-off
+    ], [_error_frame(0.5, 0x100), _frame(codec, "BMS_PACK", 0.52, PackVoltage=48.5)]]
+    opened: list[float] = []
+
+    class ScriptedBus(can.BusABC):
+        """A python-can Bus replaying a script, then silent; it refuses to send (the bridge never does)."""
+
+        def __init__(self, frames: list[can.Message]) -> None:
+            self.frames = list(frames)
+            super().__init__(channel="can0")
+
+        def _recv_internal(self, timeout):
+            return (self.frames.pop(0) if self.frames else None), False
+
+        def send(self, msg, timeout=None):
+            raise AssertionError("the receiver must never transmit")
+
+    def factory() -> ReceiveOnlyBus:
+        opened.append(now[0])
+        return ReceiveOnlyBus(ScriptedBus(script.pop(0) if script else []))
+
+    src = BusSource(factory, "can0", backoff_s=0.2, backoff_max_s=1.0, clock=lambda: now[0])
+    rx = Receiver(codec, src, clock=lambda: now[0])
+    rx.poll(timeout=0.0)
+    assert rx.bus_state == "bus_off" and not src.up
+    assert dict(rx.error_kinds) == {"protocol": 1, "bus_error": 1, "controller": 1, "bus_off": 1}
+    name, level, summary, values = rx.diagnostics(now[0])[-1]
+    assert level == ERROR and "bus down" in summary and "bus-off" in values["last_bus_error"]
+    for _ in range(30):  # 0.3 s in 10 ms polls: reopened once, after the 0.2 s back-off
+        now[0] = round(now[0] + 0.01, 6)
+        rx.poll(timeout=0.0)
+    assert opened == pytest.approx([0.0, 0.2], abs=0.0101) and src.restarts == 1
+    assert rx.bus_state == "active"  # the kernel's "restarted" error frame, then frames again
+    kinds = [e.kind for e in rx.take_events()]
+    assert kinds.count("error_frame") >= 3 and "bus_restart" in kinds
+    name, level, summary, values = rx.diagnostics(now[0])[-1]
+    assert level != ERROR and values["controller_state"] == "active" and "bus_off=1" in values["error_classes"]
+
+
+def test_the_bridge_has_no_transmit_path() -> None:
+    """No code of the bridge calls send / send_periodic on anything (the wrapper refusing it is the
+    second line): parsed, so a new call anywhere in the package fails this test."""
+    import ast
+
+    import biro_can_bridge
+
+    pkg = Path(biro_can_bridge.__file__).parent
+    calls = []
+    for f in sorted(pkg.glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in (
+                    "send", "send_periodic"):
+                calls.append(f"{f.name}:{node.lineno}")
+    assert calls == [], f"transmit calls in the bridge: {calls}"
+
+
+def test_socketcan_on_vcan_receives_and_never_sends() -> None:
+    """Where the kernel has vcan (the car's Linux, a CI host with it): the real SocketCAN path."""
+    import shutil
+    import subprocess
+
+    name = f"vbiro{os.getpid() % 1000}"
+    if shutil.which("ip") is None:
+        pytest.skip("no `ip` command")
+    r = subprocess.run(["ip", "link", "add", "dev", name, "type", "vcan"], capture_output=True, text=True)
+    if r.returncode:
+        pytest.skip(f"no vcan here (SocketCAN is not available on this machine: {r.stderr.strip()})")
+    try:
+        subprocess.run(["ip", "link", "set", "up", name], check=True)
+        codec = Codec()
+        rx = Receiver(codec, BusSource(lambda: open_bus("socketcan", name), name))
+        rx.poll(timeout=0.0)
+        tx = can.Bus(interface="socketcan", channel=name)
+        try:
+            tx.send(_frame(codec, "BMS_PACK", 0.0, PackVoltage=48.0))
+            got = []
+            for _ in range(50):
+                got += rx.poll(timeout=0.02)
+                if got:
+                    break
+        finally:
+            tx.shutdown()
+        assert got and got[0].signals["PackVoltage"] == pytest.approx(48.0)
+        with pytest.raises(TransmitForbidden):
+            rx.source.bus.send(_frame(codec, "BMS_PACK", 0.0, PackVoltage=1.0))
+        rx.source.close()
+    finally:
+        subprocess.run(["ip", "link", "del", name], capture_output=True)

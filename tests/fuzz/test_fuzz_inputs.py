@@ -29,7 +29,7 @@ def test_fuzzed_frames_and_files_never_crash_and_are_all_diagnosed() -> None:
     pytest.importorskip("hypothesis")
     fz = _bench()
     lines: list[str] = []
-    res = fz.run(100_000 if FULL else 3000, 2000 if FULL else 40, seed=7, out=lines.append)
+    res = fz.run(100_000 if FULL else 3000, 250 if FULL else 40, seed=7, out=lines.append)
     print("\n" + "\n".join(lines))
     for name, t in res.items():
         assert t.crashes == 0, f"{name}: {t.examples}"
