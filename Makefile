@@ -8,6 +8,8 @@ PIP_STAMP := $(VENV)/.biro-pip.stamp
 IFACE_STAMP := $(VENV)/.biro-interfaces.stamp
 IFACE_SRCS := $(wildcard src/biro_interfaces/msg/*.msg) src/biro_interfaces/CMakeLists.txt src/biro_interfaces/package.xml
 DEMO_LOG ?= bags/sample_ride.log.gz
+# the sample ride's route (bags/make_sample_route.py): with it the mpc and predictor nodes join the demo
+DEMO_ROUTE ?= bags/sample_route.csv
 DEMO_RATE ?= 10
 DEMO_OUT ?= out/demo
 
@@ -36,7 +38,7 @@ lint: setup
 	$(VENV)/bin/lint-imports --no-cache
 
 demo: setup
-	$(PY) -m biro_bringup.demo --log $(DEMO_LOG) --rate $(DEMO_RATE) --out $(DEMO_OUT)
+	$(PY) -m biro_bringup.demo --log $(DEMO_LOG) --route $(DEMO_ROUTE) --rate $(DEMO_RATE) --out $(DEMO_OUT) $(if $(DEMO_VIEW),--view)
 
 # Regenerate the bundled sample ride (the simulated paper route as a candump log, deterministic).
 sample: setup

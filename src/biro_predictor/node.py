@@ -123,7 +123,8 @@ class PredictorNode(Node):
         t = stamp_to_s(msg.header.stamp)
         feed = self.feed
         if feed.prev is not None and t < feed.stamp_s - CLOCK_JUMP_S:  # a new ride on a new time line
-            self.feed = feed = LiveFeed(feed.predictor, feed.plan, feed.fingerprint)
+            # the dynamics node keeps its counters across a clock jump: this ride counts from its first sample
+            self.feed = feed = LiveFeed(feed.predictor, feed.plan, feed.fingerprint, zero_at_first=True)
             self._last_pub = -math.inf
         if not self._restored:  # restore at the first sample: its bus time tells whether the state is ours
             self._restored = True

@@ -38,6 +38,7 @@ class LoopSettings:
     band_kmh: float = 3.0
     soc0: float = 0.8
     budget_s: float | None = None  # None: half the control step
+    eco: EcoSettings | None = None  # the eco planner's settings (None: its defaults)
 
     def check(self) -> None:
         if self.mode not in ("track", "eco"):
@@ -71,7 +72,7 @@ class LoopRun:
 def controller_for(settings: LoopSettings, physics: MpcPhysics, ref: Reference):
     if settings.mode == "track":
         return TrackingMpc(physics, ref, settings.horizon_s, settings.dt_s)
-    return EcoMpc(physics, ref, settings.horizon_s, settings.dt_s, soc=settings.soc0)
+    return EcoMpc(physics, ref, settings.horizon_s, settings.dt_s, soc=settings.soc0, settings=settings.eco)
 
 
 def sim_step(dt: float) -> float:

@@ -45,11 +45,14 @@ class _Sample:
 class LiveFeed:
     """Push samples in time order (`push`); ask `estimate()` at any time."""
 
-    def __init__(self, predictor: Predictor, plan: Plan, fingerprint: str = "") -> None:
+    def __init__(self, predictor: Predictor, plan: Plan, fingerprint: str = "", zero_at_first: bool = False) -> None:
+        """`zero_at_first`: count distance and energy from the first sample's (a new ride on counters that go
+        on, e.g. a second replay in the same graph); else they are taken as counted from the ride's start."""
         self.predictor, self.plan = predictor, plan
+        self.zero_at_first = zero_at_first
         self.refiner = OnlineRefiner(predictor, plan)
         self.fingerprint = fingerprint
-        self.origin: tuple[float, float, float] | None = None  # bus time, distance, energy of the first sample
+        self.origin: tuple[float, float, float] | None = None  # bus time, distance, energy at zero
         self.prev: _Sample | None = None
         self.window = 0  # index of the open window
         self.sums = np.zeros(3)  # weight (s), Σ w·residual (J), Σ w·road power (J) of the open window
@@ -61,12 +64,16 @@ class LiveFeed:
     # samples ---------------------------------------------------------------------------------------
     def push(self, t_s: float, residual_w: float, road_w: float, distance_m: float, used_j: float) -> bool:
         """One sample: bus time (s), measured − modelled battery power (W, positive drawn), road-load power
-        F_road·v (W), the odometer (m) and the measured battery energy counter (J); False if refused."""
+        F_road·v (W), the distance (m) and the measured battery energy (J) since the ride's start; False if
+        refused."""
         if not all(math.isfinite(x) for x in (t_s, residual_w, road_w, distance_m)):
             self.rejected += 1
             return False
         if self.origin is None:
-            self.origin = (t_s, distance_m, used_j if math.isfinite(used_j) else 0.0)
+            # the time line starts here; distance and energy are the dynamics node's counters, which count from
+            # the ride's start (and survive its restarts), so a first message lost to DDS matching costs nothing
+            self.origin = ((t_s, distance_m, used_j if math.isfinite(used_j) else 0.0) if self.zero_at_first
+                           else (t_s, 0.0, 0.0))
         t = t_s - self.origin[0]
         if self.prev is not None and t <= self.prev.t:
             self.rejected += 1
