@@ -29,8 +29,18 @@ import tempfile
 import time
 from pathlib import Path
 
-from biro_fleet import demo, engine
-from biro_fleet.cli import analyse_fleet
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from bench_model import hour_cycle  # noqa: E402
+
+from biro_core.model import Model  # noqa: E402
+from biro_core.sensors import apply_sensor_noise  # noqa: E402
+from biro_core.simulate import simulate, telemetry_columns  # noqa: E402
+from biro_core.telemetry import telemetry_from_columns, write_telemetry  # noqa: E402
+from biro_fleet import demo, engine  # noqa: E402
+from biro_fleet.cli import analyse_fleet  # noqa: E402
+from biro_fleet.ride_task import analyse_ride  # noqa: E402
 
 DASK = Path(sys.executable).with_name("dask")
 
@@ -61,8 +71,21 @@ def measure(name: str, client, paths: list[Path], tmp: Path) -> dict:
            "cpu_s_per_ride": cpu, "peak_rss_mb": worker_peak_rss_mb(client), "failed": stats.failed,
            "workers": stats.workers}
     print(f"{name:<38} {res['rides_per_s']:6.2f} rides/s  ({len(rows)} rides in {wall:5.1f} s, "
-          f"{cpu:.2f} CPU s per ride in the task, worker peak {res['peak_rss_mb']:.0f} MB, load {os.getloadavg()[0]:.1f})")
+          f"{cpu:.2f} CPU s per ride in the task, worker peak {res['peak_rss_mb']:.0f} MB, "
+          f"load {os.getloadavg()[0]:.1f})")
     return res
+
+
+def real_ride_cpu_s(tmp: Path) -> tuple[float, int, float]:
+    """CPU seconds of one task on a carsharing-sized ride: the paper route twice (≈ 17 min) at 10 Hz, noisy."""
+    car = Model("biro")
+    sim = simulate(car, hour_cycle(2))
+    cols = apply_sensor_noise(telemetry_columns(sim), np.random.default_rng(5), wheel_radius_m=car.wheel_radius)
+    path = tmp / "long" / "ride.csv"
+    write_telemetry(path, telemetry_from_columns(cols, {"vehicle": "biro", "vehicle_id": "long"}))
+    analyse_ride(path)  # warm: imports and caches, as on a worker that has run a task before
+    row = analyse_ride(path)
+    return row["cpu_s"], int(sim.t_s.size), row["duration_s"]
 
 
 def tcp_cluster(port: int) -> list[subprocess.Popen]:
@@ -130,9 +153,11 @@ def main() -> None:
               f"tcp:// cluster / local 2 workers: {tcp['rides_per_s'] / two['rides_per_s']:.2f}× (aim ≈ 1)")
         per_ride = min(r["cpu_s_per_ride"] for r in results)
         peak = max(r["peak_rss_mb"] for r in results)
-        need = 10_000 * per_ride / 86_400
-        print(f"10 000 rides/day at {per_ride:.2f} CPU s per ride: {10_000 * per_ride / 3600:.1f} worker-hours a day, "
-              f"{need:.2f} workers busy around the clock; peak {peak:.0f} MB per worker")
+        print(f"the demo's short rides: {per_ride:.2f} CPU s per ride; worker peak {peak:.0f} MB")
+        cpu, samples, dur = real_ride_cpu_s(tmp)
+        print(f"a carsharing-sized ride ({dur / 60:.0f} min at 10 Hz, {samples} samples): {cpu:.2f} CPU s in the task")
+        print(f"10 000 such rides/day: {10_000 * cpu / 3600:.1f} CPU-hours a day = {10_000 * cpu / 86_400:.2f} "
+              f"workers busy around the clock, {10_000 * cpu / 7200:.1f} workers to do a day's rides in a 2 h window")
         if args.full:
             t0 = time.perf_counter()
             res = analyse_fleet([], tmp / "full", workers=2, demo_cars=30, demo_rides=20, demo_faults=6,

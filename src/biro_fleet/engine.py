@@ -65,7 +65,7 @@ def find_rides(dirs: Iterable[str | Path]) -> tuple[list[Path], list[Path]]:
             continue
         for folder, subdirs, files in os.walk(root):
             here = Path(folder)
-            if (here / "metadata.yaml").is_file() and here != root:
+            if (here / "metadata.yaml").is_file():
                 rides.append(here)  # a bag: one ride, not its parts
                 subdirs.clear()
                 continue
