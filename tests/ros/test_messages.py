@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from ros_helpers import drive
 
 from biro_core.telemetry import read_telemetry
 
@@ -18,25 +19,13 @@ OLD_BAG = Path(__file__).parent / "data" / "energy_bag_v0"  # written with the .
 
 @pytest.mark.ros
 def test_energy_estimate_names_each_effect_and_keeps_the_deprecated_arrays_equal(ros_context) -> None:
-    from sensor_msgs.msg import BatteryState
-
     from biro_dynamics.node import DynamicsNode
-    from biro_interfaces.msg import MotorState
 
     node = DynamicsNode(context=ros_context)
     sent: list[Any] = []
     node.pub.publish = sent.append
     try:
-        for k in range(200):  # 4 s at 8 m/s on the flat
-            t = 500.0 + 0.02 * k
-            b = BatteryState()
-            b.header.stamp.sec, b.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9)) % 10**9
-            b.voltage, b.current, b.percentage = 50.0, -30.0, 0.8
-            node.on_input("battery", b)
-            m = MotorState()
-            m.header.stamp = b.header.stamp
-            m.vehicle_speed_mps = 8.0
-            node.on_motor(m)
+        drive(node, 500.0, 200, speed=8.0, current_a=30.0)  # 4 s at 8 m/s on the flat
     finally:
         node.destroy_node()
     msg = sent[-1]

@@ -7,14 +7,9 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
+from ros_helpers import stamp as _stamp
 
 pytestmark = pytest.mark.ros
-
-
-def _stamp(msg: Any, t: float) -> Any:
-    msg.header.stamp.sec = int(t)
-    msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
-    return msg
 
 
 def test_node_topics_resolve_under_the_namespace_and_stay_biro_without(ros_context) -> None:

@@ -9,6 +9,9 @@ import time
 from typing import Any
 
 import pytest
+from ros_helpers import battery as _battery
+from ros_helpers import motor as _motor
+from ros_helpers import stamp as _stamp
 
 pytestmark = pytest.mark.ros
 
@@ -36,28 +39,6 @@ class ParamClient:
     def close(self) -> None:
         self.ex.remove_node(self.node)
         self.node.destroy_node()
-
-
-def _stamp(msg: Any, t: float) -> Any:
-    msg.header.stamp.sec = int(t)
-    msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
-    return msg
-
-
-def _battery(t: float, current_a: float = 10.0) -> Any:
-    from sensor_msgs.msg import BatteryState
-
-    b = _stamp(BatteryState(), t)
-    b.voltage, b.current, b.percentage = 50.0, -current_a, 0.8  # ROS: negative when discharging
-    return b
-
-
-def _motor(t: float, speed: float = 8.0) -> Any:
-    from biro_interfaces.msg import MotorState
-
-    m = _stamp(MotorState(), t)
-    m.vehicle_speed_mps = speed
-    return m
 
 
 @pytest.fixture

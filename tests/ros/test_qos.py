@@ -5,6 +5,7 @@ best effort) both connect and receive."""
 from __future__ import annotations
 
 import pytest
+from ros_helpers import drive
 
 pytestmark = pytest.mark.ros
 
@@ -13,10 +14,9 @@ def test_default_and_sensor_data_subscribers_receive_the_energy(ros_context, spi
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy, qos_profile_sensor_data
-    from sensor_msgs.msg import BatteryState
 
     from biro_dynamics.node import DynamicsNode
-    from biro_interfaces.msg import EnergyEstimate, MotorState
+    from biro_interfaces.msg import EnergyEstimate
 
     node = DynamicsNode(context=ros_context)
     qos = node.pub.qos_profile
@@ -32,21 +32,11 @@ def test_default_and_sensor_data_subscribers_receive_the_energy(ros_context, spi
     ex.add_node(tool)
     try:
         spin_until(ex, lambda: node.pub.get_subscription_count() == 2, 10)
-        for k in range(150):
-            t = 300.0 + 0.02 * k
-            b = BatteryState()
-            b.header.stamp.sec, b.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9)) % 10**9
-            b.voltage, b.current, b.percentage = 50.0, -10.0, 0.8
-            node.on_input("battery", b)
-            m = MotorState()
-            m.header.stamp = b.header.stamp
-            m.vehicle_speed_mps = 6.0
-            node.on_motor(m)
-            for _ in range(3):  # paced: the sensor-data profile keeps only the last 5
-                ex.spin_once(timeout_sec=0.0)
+        drive(node, 300.0, 150, speed=6.0, each=lambda: [ex.spin_once(timeout_sec=0.0) for _ in range(3)])
         spin_until(ex, lambda: len(default) >= 15 and len(sensor) >= 5, 10)
     finally:
         ex.shutdown()
         node.destroy_node()
         tool.destroy_node()
+    # (paced above: the sensor-data profile keeps only the last 5)
     assert default[-1].speed_mps == pytest.approx(6.0)
