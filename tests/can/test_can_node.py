@@ -70,11 +70,15 @@ def test_log_replay_publishes_every_topic_with_bus_time(ros_context, tmp_path: P
     got: dict[str, list] = {}
     listener = _listener(ros_context, got)
     # a deep queue: a stalled machine makes one poll publish many messages, none may be dropped
-    bridge = _bridge(ros_context, source="log", log_path=str(path), rate=4.0, start_delay_s=0.5,
-                     end_delay_s=0.3, queue_depth=5000)
+    bridge = _bridge(ros_context, source="log", log_path=str(path), rate=4.0, start_delay_s=0.0,
+                     end_delay_s=0.3, queue_depth=5000, autostart=False)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(listener)
     ex.add_node(bridge)
+    bridge.trigger_configure()  # the publishers exist from here; activate once the listener matched them all
+    pubs = [*bridge.pub.values(), bridge.clock_pub]
+    assert _spin_until(ex, lambda: all(pub.get_subscription_count() > 0 for pub in pubs), 20.0)
+    bridge.trigger_activate()
     deadline = time.monotonic() + 20.0
     try:
         while not bridge.finished and time.monotonic() < deadline:
