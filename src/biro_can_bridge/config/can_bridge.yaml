@@ -3,6 +3,11 @@
 # Units SI; ranges are enforced at start-up (a bad value stops the node with exit 2 naming it).
 can_bridge:
   ros__parameters:
+    # A lifecycle node (docs/ros.md): configure opens the buses or the log, activate publishes,
+    # deactivate stops publishing and keeps the buses open. true: configure and activate at
+    # start-up (`ros2 run`, tests); `biro launch` sets false and drives the transitions itself,
+    # activating once the consumers are ready. Read-only.
+    autostart: true
     # Where frames come from: socketcan (live car), log (replay a file), virtual (python-can,
     # one process only, tests) or udp_multicast (python-can across processes, tests in a network
     # namespace only). `biro launch --replay LOG` sets source=log, log_path and rate.
@@ -27,7 +32,8 @@ can_bridge:
     exit_at_end_of_log: true
     # source=log: publish rosgraph_msgs/Clock on /clock from bus time (for use_sim_time nodes).
     publish_clock: true
-    # source=log: wait this long before the first frame so subscribers are discovered (s, [0, 60])
+    # source=log: after activation, wait this long before the first frame (DDS endpoint matching
+    # of the consumers the launcher has already seen ready) (s, [0, 60])
     start_delay_s: 1.0
     # source=log: after the last frame, keep publishing diagnostics this long before exiting (s)
     end_delay_s: 0.5
