@@ -23,7 +23,8 @@ def _service() -> dict[str, list[str]]:
     cp = configparser.RawConfigParser(strict=False, dict_type=_MultiDict)
     cp.optionxform = str
     cp.read(UNIT)
-    return {k: v if isinstance(v, list) else [v] for k, v in cp["Service"].items()}
+    # (repeated keys arrive joined by newlines)
+    return {k: str(v).split("\n") for k, v in cp["Service"].items()}
 
 
 class _MultiDict(dict):
