@@ -21,7 +21,6 @@ import math
 import os
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
@@ -144,14 +143,11 @@ class PredictorNode(Node):
             self._save()
 
     def _save(self) -> None:
-        try:
-            Path(self.state_file).parent.mkdir(parents=True, exist_ok=True)
-            self.feed.save(self.state_file)
-            self._save_failed = False
-        except OSError as exc:
-            if not self._save_failed:
-                self.get_logger().warning(f"cannot save state to {self.state_file}: {exc}")
-            self._save_failed = True
+        """A failed save is logged once, not at every period, and retried."""
+        problem = self.feed.try_save(self.state_file)
+        if problem and not self._save_failed:
+            self.get_logger().warning(problem)
+        self._save_failed = problem is not None
 
     def publish(self, stamp_s: float | None) -> None:
         """One Range message: the feed's estimate (stamped with its newest sample), else the before-ride one."""

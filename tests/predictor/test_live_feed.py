@@ -107,6 +107,9 @@ def test_state_restored_when_sane_and_refused_otherwise(trained, ride, tmp_path)
     assert "another route" in refused(lambda d: None, fp="other")
     assert "old" in refused(lambda d: None, now_s=t_next + 3600.0)
     assert "after the first sample" in refused(lambda d: None, now_s=t_next - 100.0)
+    (tmp_path / "a_file").write_text("")
+    assert "cannot save state" in first.try_save(tmp_path / "a_file" / "state.json")  # its folder is a file
+    assert first.try_save(tmp_path / "new" / "state.json") is None and (tmp_path / "new" / "state.json").is_file()
     (tmp_path / "junk.json").write_text("{not json")
     assert "unreadable" in LiveFeed(predictor, plan).restore(tmp_path / "junk.json")
 

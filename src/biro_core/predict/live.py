@@ -145,6 +145,15 @@ class LiveFeed:
         tmp.write_text(json.dumps(self.state()), encoding="utf-8")
         os.replace(tmp, path)
 
+    def try_save(self, path: str | Path) -> str | None:
+        """`save`, creating the folder; None when saved, else what went wrong (a full or read-only disk)."""
+        try:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            self.save(path)
+        except OSError as exc:
+            return f"cannot save state to {printable(path, 200)}: {printable(exc.strerror or exc)}"
+        return None
+
     def restore(self, path: str | Path, now_s: float | None = None, max_age_s: float = MAX_STATE_AGE_S) -> str:
         """Resume from a saved state if it is sane and ours; returns what was done (for /diagnostics)."""
         path = Path(path)
