@@ -210,6 +210,20 @@ class CarHistory:
     history_distance: float = 0.0
     fleet_distance: float = 0.0
     fleet_z: dict[str, float] = field(default_factory=dict)
+    trend: dict[str, tuple[float, float]] = field(default_factory=dict)  # per 30 days (slope, its standard error)
+
+
+def trend_per_30_days(days: np.ndarray, x: np.ndarray) -> tuple[float, float] | None:
+    """Least-squares slope of x over time, per 30 days, and its standard error (a slow rise, e.g. an ageing
+    pack's R_i, that no single step explains); None with fewer than 4 rides or all on one day."""
+    if x.size < 4 or np.ptp(days) <= 0:
+        return None
+    a = np.column_stack([np.ones_like(days), days - days.mean()])
+    coef, *_ = np.linalg.lstsq(a, x, rcond=None)
+    resid = x - a @ coef
+    s2 = float(np.sum(resid**2)) / (x.size - 2)
+    se = math.sqrt(s2 / float(np.sum((days - days.mean()) ** 2)))
+    return 30.0 * float(coef[1]), 30.0 * se
 
 
 def car_history(vehicle_id: str, rows: list[dict[str, Any]]) -> CarHistory:
@@ -251,7 +265,23 @@ def car_history(vehicle_id: str, rows: list[dict[str, Any]]) -> CarHistory:
         if vals:
             current[p] = float(np.median(vals))
     hist = max((abs(s.z) for s in steps.values() if math.isfinite(s.z)), default=0.0)
-    return CarHistory(vehicle_id, rows, steps, flags, current, regime, history_distance=hist)
+    trend = {}
+    for p in TRACKED:
+        pts = [(_days(rows[i].get("start_utc")), rows[i].get(p)) for i in good]
+        pts = [(d, v) for d, v in pts if d is not None and v is not None and math.isfinite(v)]
+        found = trend_per_30_days(np.array([d for d, _ in pts]), np.array([v for _, v in pts])) if pts else None
+        if found:
+            trend[p] = found
+    return CarHistory(vehicle_id, rows, steps, flags, current, regime, history_distance=hist, trend=trend)
+
+
+def _days(text: str | None) -> float | None:
+    from datetime import datetime
+
+    try:
+        return datetime.fromisoformat(str(text)).timestamp() / 86_400.0 if text else None
+    except ValueError:
+        return None
 
 
 def fleet_histories(rows: list[dict[str, Any]]) -> list[CarHistory]:

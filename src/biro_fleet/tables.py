@@ -103,6 +103,9 @@ def vehicle_row(car: CarHistory, joint: dict[str, Any] | None, rank: int) -> dic
         row[f"current_{p}"] = v
     for p, z in car.fleet_z.items():
         row[f"fleet_z_{p}"] = z
+    for p, (slope, se) in car.trend.items():
+        row[f"trend_{p}_per_30d"] = slope
+        row[f"trend_{p}_per_30d_se"] = se
     for k, v in (joint or {}).items():
         row[f"joint_{k}"] = v
     return row

@@ -121,3 +121,14 @@ def test_find_rides_skips_what_no_reader_claims(tmp_path: Path, heater_ride: Pat
     (tmp_path / "a" / "picture.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(100))
     rides, other = find_rides([tmp_path])
     assert rides == [tmp_path / "a" / "r.csv"] and other == [tmp_path / "a" / "picture.png"]
+
+
+def test_slow_rise_comes_back_as_a_trend_per_30_days() -> None:
+    """An ageing pack: R_i rising 1 mΩ a month over 60 daily rides, against its own scatter."""
+    from biro_fleet.history import trend_per_30_days
+
+    days = np.arange(60.0)
+    x = 0.019 + 0.001 * days / 30.0 + 0.0002 * np.random.default_rng(5).standard_normal(60)
+    slope, se = trend_per_30_days(days, x)
+    assert abs(slope - 0.001) < 3 * se and se < 0.0002
+    assert trend_per_30_days(np.zeros(5), np.ones(5)) is None
