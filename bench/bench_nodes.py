@@ -1,0 +1,128 @@
+"""CPU and memory of each node (issue 13 item 6): a replayed ride through `biro launch --record`,
+every node's CPU time and RSS sampled from /proc (psutil) while it runs. Prints, per node and
+rate, the CPU % of one core and the RSS growth, against the aims: <= 5 % of a core at 1x, and
+<= 5 MB RSS growth over a one-hour ride at 10x.
+
+    .venv/bin/python bench/bench_nodes.py                  # 1x over 60 s of ride, 10x over 600 s (~2.5 min)
+    .venv/bin/python bench/bench_nodes.py --ride-1x 300 --ride-10x 3600   # the full hour (~11 min)
+
+CPU %: CPU seconds (user + system, the node's process) / wall seconds of the replay, from the
+first to the last frame (start-up excluded: the node's imports are not its steady load).
+RSS growth: RSS at the end minus RSS once the first 20 % of the ride is through (warm-up: caches,
+queues at their depth), extrapolated linearly to a one-hour ride, which is what a shorter run can
+say (a leak that is not linear would be missed: run the full hour for the record).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+CPU_AIM_PCT = 5.0
+RSS_AIM_MB = 5.0
+HERE = Path(__file__).resolve().parent
+
+
+def _fault_table():
+    spec = importlib.util.spec_from_file_location("fault_table", HERE / "fault_table.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["fault_table"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def measure(log: Path, rate: float, ride_s: float, work: Path) -> dict[str, dict[str, float]]:
+    """Replay `log` at `rate`; per node: cpu_pct (of one core), rss_start_mb, rss_end_mb, growth_mb."""
+    import psutil
+
+    ft = _fault_table()
+    record = work / f"bags_{rate:g}"
+    proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate",
+                             str(rate), "--record", str(record)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    procs: dict[str, psutil.Process] = {}
+    first: dict[str, tuple[float, float]] = {}  # node -> (wall, cpu s) once the replay runs
+    warm: dict[str, float] = {}
+    last: dict[str, tuple[float, float, float]] = {}  # node -> (wall, cpu s, rss MB)
+    t_replay = None
+    wall_ride = ride_s / rate
+    while proc.poll() is None:
+        time.sleep(0.25)
+        if t_replay is None and any("can_bridge" in ln and "publishing" in ln for ln in lines):
+            t_replay = time.monotonic()
+        for node in ft.MODULES:
+            if node not in procs:
+                pid = ft._node_pid(proc.pid, node)
+                if pid:
+                    procs[node] = psutil.Process(pid)
+            p = procs.get(node)
+            if p is None or t_replay is None:
+                continue
+            try:
+                ct = p.cpu_times()
+                cpu = ct.user + ct.system
+                rss = p.memory_info().rss / 1e6
+            except psutil.Error:
+                continue
+            now = time.monotonic()
+            first.setdefault(node, (now, cpu))
+            if node not in warm and now - t_replay >= 0.2 * wall_ride:
+                warm[node] = rss
+            if now - t_replay <= wall_ride + 0.5:
+                last[node] = (now, cpu, rss)
+    reader.join(timeout=5)
+    out = {}
+    for node, (w1, c1, rss1) in last.items():
+        w0, c0 = first[node]
+        rss0 = warm.get(node, rss1)
+        grow = rss1 - rss0
+        ride_covered_h = 0.8 * ride_s / 3600.0
+        out[node] = {"cpu_pct": 100.0 * (c1 - c0) / max(w1 - w0, 1e-9), "rss_start_mb": rss0, "rss_end_mb": rss1,
+                     "growth_mb": grow, "growth_per_hour_mb": grow / ride_covered_h if ride_covered_h else 0.0}
+    if proc.returncode:
+        print("".join(lines[-20:]), file=sys.stderr)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ride-1x", type=float, default=60.0, help="ride seconds replayed at 1x")
+    ap.add_argument("--ride-10x", type=float, default=600.0, help="ride seconds replayed at 10x")
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(HERE.parent / "tests"))
+    import conftest  # noqa: F401 - a ROS domain of our own (flock), LOCALHOST, a temp log dir
+
+    ft = _fault_table()
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (CPU % is CPU time, "
+          "not a share of a busy machine)")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="biro-bench-nodes-") as tmp:
+        for rate, ride_s in ((1.0, args.ride_1x), (10.0, args.ride_10x)):
+            log = ft.make_ride_log(Path(tmp), ride_s)
+            res = measure(log, rate, ride_s, Path(tmp))
+            for node, r in sorted(res.items()):
+                rows.append((rate, ride_s, node, r))
+    print(f"{'node':<11} {'rate':>4} {'ride s':>7} {'CPU % core':>10} {'aim':>5} {'ratio':>6}   "
+          f"{'RSS MB':>7} {'growth MB':>9} {'per ride h':>10} {'aim':>5} {'ratio':>6}")
+    for rate, ride_s, node, r in rows:
+        cpu_aim = CPU_AIM_PCT if rate == 1.0 else CPU_AIM_PCT * rate
+        print(f"{node:<11} {rate:>3g}x {ride_s:>7.0f} {r['cpu_pct']:>10.1f} {cpu_aim:>5.0f} "
+              f"{r['cpu_pct'] / cpu_aim:>6.2f}   {r['rss_end_mb']:>7.1f} {r['growth_mb']:>9.2f} "
+              f"{r['growth_per_hour_mb']:>10.2f} {RSS_AIM_MB:>5.0f} {r['growth_per_hour_mb'] / RSS_AIM_MB:>6.2f}")
+    print("aims: CPU <= 5 % of one core at 1x (10x: shown against 10 x 5 %, i.e. the same work per ride second); "
+          "RSS growth <= 5 MB per one-hour ride at 10x (extrapolated linearly from the run's last 80 %)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
