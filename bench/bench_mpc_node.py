@@ -2,8 +2,9 @@
 route: its CPU at 1x (from /proc, the node process only), and in a replay at 10x the advice rate in bus time
 and the p99 of its compute time (the Advice messages' solve_ms), each beside its aim.
 
-The feeder (this process) plays the sample ride's speed as /biro/motor at 50 Hz of bus time and a SOC on
-/biro/battery at 10 Hz, as the CAN bridge does, at --rate x real time.
+The feeder (this process) plays the sample ride's speed as /biro/motor at 50 Hz of bus time, a SOC on
+/biro/battery at 10 Hz and the bus time on /clock (the node on use_sim_time), as the CAN bridge does in a
+replay, at 1x and 10x real time.
 
     .venv/bin/python bench/bench_mpc_node.py [--seconds-1x 40] [--seconds-10x 30] [--route bags/sample_route.csv]
 
@@ -50,12 +51,15 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import BatteryState
 
     from biro_core.rostime import split_s
     from biro_interfaces.msg import Advice, MotorState
 
-    args = [sys.executable, "-m", "biro_mpc.node", "--ros-args", "-p", f"route:={route}", *extra_params]
+    # on the ride's clock, as in a replay of the graph: /clock follows the bus time the feeder plays
+    args = [sys.executable, "-m", "biro_mpc.node", "--ros-args", "-p", f"route:={route}", "-p", "use_sim_time:=true",
+            *extra_params]
     proc = subprocess.Popen(args, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     ctx = Context()
     rclpy.init(args=[], context=ctx, signal_handler_options=SignalHandlerOptions.NO)
@@ -63,6 +67,7 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
     qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
     motor = feeder.create_publisher(MotorState, "/biro/motor", qos)
     battery = feeder.create_publisher(BatteryState, "/biro/battery", qos)
+    clock = feeder.create_publisher(Clock, "/clock", 10)
     got: list = []
     feeder.create_subscription(Advice, "/biro/advice", got.append, qos)
     ex = SingleThreadedExecutor(context=ctx)
@@ -95,6 +100,7 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
             m.header.stamp.sec, m.header.stamp.nanosec = split_s(float(ride_t[k]))
             m.vehicle_speed_mps = float(ride_v[k])
             motor.publish(m)
+            clock.publish(Clock(clock=m.header.stamp))
             if k % 5 == 0:
                 b = BatteryState()
                 b.header.stamp = m.header.stamp
@@ -107,10 +113,13 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
         time.sleep(1.0)  # the last advices
         cpu, wall = proc_cpu_s(proc.pid) - cpu0, time.perf_counter() - wall0
         in_run = [a for a in got if a.header.stamp.sec + 1e-9 * a.header.stamp.nanosec >= ride_t[0]]
-        ms = np.array([a.solve_ms for a in in_run]) if in_run else np.zeros(1)
-        print(f"== mpc node at {rate:g}x: {bus:.0f} s of bus time in {wall:.0f} s of wall time, {len(in_run)} advices, "
-              f"{sum(a.fallback for a in in_run)} fallbacks ==")
+        solved = [a for a in in_run if a.solve_ms > 0.0]  # the rest: the last plan shifted, the node behind the bus
+        ms = np.array([a.solve_ms for a in solved]) if solved else np.zeros(1)
+        print(f"== mpc node at {rate:g}x: {bus:.0f} s of bus time in {wall:.0f} s of wall time, {len(in_run)} advices: "
+              f"{len(solved)} solved ({sum(a.fallback for a in solved)} of them fell back), "
+              f"{len(in_run) - len(solved)} from the shifted plan (behind the bus) ==")
         line(f"advice rate at {rate:g}x (bus time)", len(in_run) / bus, "Hz", RATE_AIM_HZ, "goal >= 5 Hz", True)
+        line(f"solved advice rate at {rate:g}x (bus time)", len(solved) / bus, "Hz", RATE_AIM_HZ, "a solve each", True)
         line(f"compute p99 at {rate:g}x", float(np.percentile(ms, 99)), "ms", P99_AIM_MS, "the advice period")
         line(f"compute median at {rate:g}x", float(np.median(ms)), "ms", P99_AIM_MS, "the advice period")
         line(f"node process CPU at {rate:g}x", 100.0 * cpu / wall, "%", CPU_AIM_PCT if rate == 1.0 else 100.0,
@@ -150,7 +159,8 @@ def main() -> int:
     v = np.interp(grid, t, v)
     extra = [x for p in args.p for x in ("-p", p)]
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (timings are the machine's)")
-    run(10.0, args.seconds_10x, Path(args.route), grid, v, None, extra)
+    if args.seconds_10x > 0:
+        run(10.0, args.seconds_10x, Path(args.route), grid, v, None, extra)
     run(1.0, args.seconds_1x, Path(args.route), grid, v, args.profile, extra)
     return 0
 

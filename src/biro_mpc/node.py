@@ -8,7 +8,8 @@ odometer). With a route (parameter `route`, given by `biro launch --route`)
 it publishes Advice at `rate_hz` of bus time (so a 10x replay still gives `rate_hz` advices per ride
 second); without one it publishes none and says so on /diagnostics. /diagnostics (1 Hz, steady clock):
 solve time (median, p99), failures (solver gave no plan within `budget_ms`: the last plan shifted was
-published instead), no route.
+published instead), advices skipped because the node ran behind the bus (`catch_up_periods`: a replay faster
+than the CPU; the last plan shifted, flagged as a fallback, until it has caught up), no route.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
-from biro_core.mpc.advisor import Advisor
+from biro_core.mpc.advisor import Advisor, BusLag
 from biro_core.profile import load_profile
 from biro_core.rostime import split_s, stamp_to_s
 from biro_core.routefile import read_route
@@ -53,6 +54,11 @@ class MpcNode(Node):
                             on_change=lambda v: setattr(self, "rate", v))
         budget = declare(self, "budget_ms", 100.0, "a solve longer than this is a failure (fallback)",
                          min_value=1.0, max_value=5000.0, on_change=self._set_budget)
+        self.catch_up = declare(self, "catch_up_periods", 2.0, "behind the bus by more than this many advice periods "
+                                "(a replay faster than the CPU): advise from the last plan shifted, without a solve, "
+                                "until caught up; 0 = always solve", min_value=0.0, max_value=100.0,
+                                on_change=lambda v: setattr(self, "catch_up", v))
+        self.lag = BusLag()
         self.advisor: Advisor | None = None
         self.no_route = "no route: no advice (biro launch --route ROUTE.csv)"
         if route:
@@ -105,14 +111,20 @@ class MpcNode(Node):
                 self.distance += 0.5 * (speed + v_prev) * (t - t_prev)
             elif t < t_prev:  # the clock jumped back (a new replay): a new time line, advise at once
                 self._last_pub = -math.inf
+                self.lag.reset()
         self._last = (t, speed)
+        behind = self.lag.update(self.get_clock().now().nanoseconds * 1e-9, t)
         if self.advisor is not None and t >= self._last_pub + 1.0 / self.rate - 1e-6:
             self._last_pub = t
-            self.publish(t, speed)
+            self.publish(t, speed, behind)
 
-    def publish(self, t: float, speed: float) -> None:
-        a = self.advisor.advise(speed, self.distance, self.soc, now_s=t)
-        self.last_reason = a.reason or self.last_reason
+    def publish(self, t: float, speed: float, behind_s: float = 0.0) -> None:
+        a = None
+        if self.catch_up > 0 and behind_s > self.catch_up / self.rate:
+            a = self.advisor.shifted(self.distance, t, f"{behind_s:.1f} s behind the bus: the last plan shifted")
+        if a is None:
+            a = self.advisor.advise(speed, self.distance, self.soc, now_s=t)
+            self.last_reason = a.reason or self.last_reason
         msg = self.Advice()
         msg.header.stamp.sec, msg.header.stamp.nanosec = split_s(t)
         msg.header.frame_id = "base_link"
@@ -134,10 +146,14 @@ class MpcNode(Node):
             return [diag.status("mpc: advice", diag.WARN, self.no_route)]
         st = self.advisor.stats
         ms = np.asarray(st.solve_ms) if st.solve_ms else np.zeros(1)
-        values = {"advices": self.published, "failures": st.failures, "solve_ms_median": float(np.median(ms)),
+        values = {"advices": self.published, "failures": st.failures, "skipped_behind": st.skipped,
+                  "solve_ms_median": float(np.median(ms)),
                   "solve_ms_p99": float(np.percentile(ms, 99)), "distance_m": self.distance}
         level = diag.OK if not st.failures else diag.WARN
         text = "advising" if not st.failures else f"{st.failures} failed solves (last: {self.last_reason})"
+        if st.skipped:
+            level = diag.WARN
+            text += f"; {st.skipped} advices without a solve (behind the bus: the last plan shifted)"
         if not self.published:
             level, text = diag.WARN, "route loaded, waiting for /biro/motor"
         return [diag.status("mpc: advice", level, text, values)]

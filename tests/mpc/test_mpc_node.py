@@ -19,12 +19,14 @@ def _drive(ros_context, spin_until, params, seconds: float):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.parameter import Parameter
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from biro_interfaces.msg import Advice, MotorState
     from biro_mpc.node import MpcNode
 
-    node = MpcNode(context=ros_context, parameter_overrides=params)
+    # lockstep with the feeder, slower than real time on a busy machine: no catch-up (tested below on its own)
+    node = MpcNode(context=ros_context, parameter_overrides=[*params, Parameter("catch_up_periods", value=0.0)])
     feeder = Node("feeder", context=ros_context)
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     pub = feeder.create_publisher(MotorState, "biro/motor", qos)
@@ -100,7 +102,7 @@ def test_rate_and_budget_are_tunable_the_route_is_not(ros_context, tmp_path, rou
     route.write_text(route_text, encoding="utf-8")
     node = MpcNode(context=ros_context, parameter_overrides=[Parameter("route", value=str(route))])
     try:
-        assert sorted(tunable(node)) == ["budget_ms", "rate_hz"]
+        assert sorted(tunable(node)) == ["budget_ms", "catch_up_periods", "rate_hz"]
         assert node.set_parameters([Parameter("budget_ms", value=250.0)])[0].successful
         assert node.advisor.budget_s == 0.25
         assert not node.set_parameters([Parameter("rate_hz", value=500.0)])[0].successful  # outside its range
@@ -108,3 +110,45 @@ def test_rate_and_budget_are_tunable_the_route_is_not(ros_context, tmp_path, rou
         assert not node.set_parameters([Parameter("route", value="")])[0].successful  # read-only
     finally:
         node.destroy_node()
+
+
+def test_behind_the_bus_it_advises_from_the_shifted_plan_without_a_solve(ros_context, tmp_path, route_text):
+    from rclpy.parameter import Parameter
+
+    from biro_mpc.node import MpcNode
+
+    route = tmp_path / "route.csv"
+    route.write_text(route_text, encoding="utf-8")
+    node = MpcNode(context=ros_context, parameter_overrides=[Parameter("route", value=str(route)),
+                                                             Parameter("budget_ms", value=5000.0)])
+    sent = []
+    node.pub.publish = sent.append  # the messages themselves, no DDS needed
+    try:
+        node.publish(10.0, 5.0)  # on time: a solve
+        node.publish(10.2, 5.0, behind_s=3.0)  # 3 s behind (> 2 periods of 0.2 s): the plan shifted by one step
+        node.publish(10.4, 5.0, behind_s=0.1)  # caught up: a solve again
+    finally:
+        node.destroy_node()
+    first, late, again = sent
+    assert not first.fallback and late.fallback and not again.fallback
+    assert late.horizon_speed_mps[0] == pytest.approx(first.horizon_speed_mps[1])  # one 0.2 s step on
+    assert node.advisor.stats.skipped == 1 and node.advisor.stats.steps == 2 and node.advisor.stats.failures == 0
+    status = node.statuses()[0]
+    assert "without a solve" in status.message and status.level == bytes([1])
+
+
+def test_bus_lag_ignores_a_constant_clock_offset_and_slow_drift_but_sees_a_backlog():
+    from biro_core.mpc.advisor import BusLag
+
+    lag = BusLag()
+    offset = 1.7e9  # the receiving clock (wall time) against bus time starting at 0
+    assert lag.update(0.0, 5.0) == 0.0  # no clock yet (sim time before /clock)
+    t = np.arange(0.0, 3600.0, 0.02)
+    drift = 50e-6 * t  # a 50 ppm crystal: 0.18 s after an hour
+    seen = [lag.update(offset + tk + dk, tk) for tk, dk in zip(t, drift, strict=True)]
+    assert max(seen) < 0.01
+    late = offset + 3600.0 + drift[-1]
+    backlog = [lag.update(late + 0.5 * k, 3600.0 + 0.02 * k) for k in range(1, 11)]  # 25x too slow
+    assert backlog[-1] == pytest.approx(10 * 0.48, abs=0.05)
+    lag.reset()
+    assert lag.update(10.0, 9.0) == 0.0  # a new time line: its own floor

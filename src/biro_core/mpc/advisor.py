@@ -11,6 +11,7 @@ with the same time budget and the last plan shifted as its fallback.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -91,10 +92,38 @@ class Advice:
     reason: str = ""
 
 
+class BusLag:
+    """How far the advice runs behind the bus: the receiving clock minus the sample's bus stamp, above the
+    least seen (so a constant offset between the two clocks costs nothing); the least creeps up by DRIFT_PER_S
+    per second of bus time, so a slow drift of the two clocks never builds up into a lag."""
+
+    DRIFT_PER_S = 1e-3
+
+    def __init__(self) -> None:
+        self.floor = math.inf
+        self.last_t = math.nan
+
+    def update(self, clock_s: float, stamp_s: float) -> float:
+        """The lag (s) of a sample stamped `stamp_s` received at `clock_s`; 0 while the clock is unset (0)."""
+        if clock_s <= 0.0 or not math.isfinite(clock_s):
+            return 0.0
+        if math.isfinite(self.last_t) and stamp_s > self.last_t:
+            self.floor += self.DRIFT_PER_S * (stamp_s - self.last_t)
+        self.last_t = stamp_s
+        lag = clock_s - stamp_s
+        self.floor = min(self.floor, lag)
+        return lag - self.floor
+
+    def reset(self) -> None:
+        """A new time line (a clock jump back): forget the least lag."""
+        self.floor, self.last_t = math.inf, math.nan
+
+
 @dataclass
 class AdvisorStats:
     steps: int = 0
     failures: int = 0
+    skipped: int = 0  # advices from the last plan shifted because the node was behind the bus (no solve)
     solve_ms: list[float] = field(default_factory=list)  # wall time of the last 600 advices
     cpu_s: float = 0.0  # CPU time of all advices (of the thread that advises)
 
@@ -150,7 +179,7 @@ class Advisor:
         st.solve_ms.append(ms)
         del st.solve_ms[:-600]
         if plan is None:
-            old = self._plan.shifted(int((now_s - self._plan_t) / self.dt)) if self._plan is not None else None
+            old = self._plan.shifted(int((now_s - self._plan_t) / self.dt + 1e-6)) if self._plan is not None else None
             if old is None:
                 return Advice(distance_m, float(self.ref.speed(t0)), float(self.ref.speed(t0 + self.dt)), 0.0,
                               self.dt, np.zeros(0), 0.0, ms, True, reason)
@@ -159,6 +188,18 @@ class Advisor:
         return Advice(distance_m, float(self.ref.speed(t0)), float(plan.speed[1]),
                       float((plan.speed[1] - plan.speed[0]) / self.dt), self.dt, plan.speed.copy(),
                       self.expected_saving_wh(plan, distance_m, t0), ms, reason != "", reason)
+
+    def shifted(self, distance_m: float, now_s: float, reason: str) -> Advice | None:
+        """The last plan shifted to `now_s` without a solve, flagged as a fallback (the caller is behind the bus
+        and catches up); None when there is no plan left to shift."""
+        old = self._plan.shifted(int((now_s - self._plan_t) / self.dt + 1e-6)) if self._plan is not None else None
+        if old is None:
+            return None
+        self.stats.skipped += 1
+        t0 = self.reference_time(distance_m)
+        return Advice(distance_m, float(self.ref.speed(t0)), float(old.speed[1]),
+                      float((old.speed[1] - old.speed[0]) / self.dt), self.dt, old.speed.copy(),
+                      self.expected_saving_wh(old, distance_m, t0), 0.0, True, reason)
 
     def expected_saving_wh(self, plan: Plan, distance_m: float, t0: float) -> float:
         """Cell energy of the reference over the plan's horizon minus the plan's (the model prices both)."""
