@@ -30,6 +30,7 @@ def test_summary_of_motor_and_battery(tmp_path: Path) -> None:
 def test_summary_uses_energy_messages(tmp_path: Path) -> None:
     ts = typestore()
     E = ts.types["biro_interfaces/msg/EnergyEstimate"]
+    FX = ts.types["biro_interfaces/msg/EffectEnergy"]
     H, T = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
     rec = RideRecorder(RecorderConfig(tmp_path), log=lambda t: None)
     for k in range(11):
@@ -37,7 +38,10 @@ def test_summary_uses_energy_messages(tmp_path: Path) -> None:
         m = E(header=H(stamp=T(sec=int(t), nanosec=round((t % 1) * 1e9)), frame_id=""), speed_mps=5.0,
               distance_m=0.5 * k, measured_power_w=3600.0, modeled_power_w=3240.0, residual_power_w=360.0,
               measured_energy_j=360.0 * k, modeled_energy_j=324.0 * k, measured_soc=0.8 - 0.001 * k,
-              modeled_soc=0.8 - 0.0011 * k, over_demand=k == 3, effect_names=["rolling", "aero"],
+              modeled_soc=0.8 - 0.0011 * k, over_demand=k == 3,
+              effects=[FX(name="rolling", power_w=1.0, energy_j=180.0 * k), FX(name="aero", power_w=2.0,
+                                                                             energy_j=36.0 * k)],
+              effect_names=["rolling", "aero"],
               effect_power_w=np.array([1.0, 2.0]), effect_energy_j=np.array([180.0 * k, 36.0 * k]))
         rec.on_message("/biro/energy", "biro_interfaces/msg/EnergyEstimate",
                        ts.serialize_cdr(m, "biro_interfaces/msg/EnergyEstimate"), int(t * 1e9), header_ns=int(t * 1e9))
