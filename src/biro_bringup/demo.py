@@ -89,10 +89,12 @@ def advice_lines(bag: Path, ride_s: float | None) -> list[str]:
     advice = [msg for _topic, _type, _t, msg in read_messages(bag, topics=["/biro/advice"])]
     if not advice:
         return ["no /biro/advice in the bag (no route given, or the mpc node did not run)"]
-    ms = np.array([a.solve_ms for a in advice])
+    solved = [a for a in advice if a.solve_ms > 0.0]  # the others: the last plan shifted (the node behind the bus)
+    ms = np.array([a.solve_ms for a in solved]) if solved else np.zeros(1)
     rate = f", {len(advice) / ride_s:.2f} Hz of bus time" if ride_s else ""
-    return [f"/biro/advice ({advice[0].mode}): {len(advice)} advices{rate}, compute {np.median(ms):.1f} ms median / "
-            f"{np.percentile(ms, 99):.1f} ms p99, {sum(a.fallback for a in advice)} fallbacks"]
+    return [f"/biro/advice ({advice[0].mode}): {len(advice)} advices{rate}; {len(solved)} solved (compute "
+            f"{np.median(ms):.1f} ms median / {np.percentile(ms, 99):.1f} ms p99, {sum(a.fallback for a in solved)} "
+            f"over budget), {len(advice) - len(solved)} from the last plan shifted (the node behind the bus)"]
 
 
 def range_lines(bag: Path, measured_j: float | None) -> list[str]:
