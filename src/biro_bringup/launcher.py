@@ -796,6 +796,11 @@ def launch(
             mode += f", namespace /{specs[0].namespace}"
         sup.report(f"{mode}; DDS discovery {config.discovery_range}, domain {env['ROS_DOMAIN_ID']}, "
                    f"logs in {log_dir}")
+        if config.discovery_range in ("SUBNET", "SYSTEM_DEFAULT") or config.static_peers:
+            sup.report(f"WARNING: DDS is OPEN beyond this machine (discovery {config.discovery_range}"
+                       f"{', static peers ' + ', '.join(config.static_peers) if config.static_peers else ''}): "
+                       "every host on the network can read the car's topics and publish to them; "
+                       "keep ros.discovery_range LOCALHOST on the car unless this is wanted", 2)
         return sup.run()
     except KeyboardInterrupt:
         return 130  # interrupted before the graph ran (128 + SIGINT)

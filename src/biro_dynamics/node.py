@@ -82,6 +82,9 @@ class DynamicsNode(Node):
         self._last_save = time.monotonic()
         self._save_failed = False
 
+        # The estimator's first estimate imports scipy.signal (seconds on a busy machine): import it
+        # here, before the subscriptions exist (readiness), not on the first sample with queues filling.
+        import scipy.signal  # noqa: F401
         from sensor_msgs.msg import BatteryState, FluidPressure, Temperature
 
         from biro_interfaces.msg import (
@@ -159,7 +162,9 @@ class DynamicsNode(Node):
             if e.t >= self._last_pub_t + 1.0 / self.rate - 1e-6:
                 self._last_pub_t = e.t
                 self.publish()
-        if self.state_file and time.monotonic() - self._last_save >= self.save_period:
+        # saved only once the counters are sane (a state the restore would reject helps nobody)
+        if self.state_file and math.isfinite(self.est.counters.modeled_soc) and \
+                time.monotonic() - self._last_save >= self.save_period:
             self._last_save = time.monotonic()
             self._save()
 

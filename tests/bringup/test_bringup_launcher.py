@@ -194,6 +194,31 @@ def test_params_override_widens_discovery_on_purpose(tmp_path: Path) -> None:
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # only the YAML widens it
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_an_open_dds_configuration_is_reported_as_an_error(tmp_path: Path) -> None:
+    """Static peers (or SUBNET, not run here: no traffic beyond localhost in tests) open the car's
+    topics to other hosts: the launcher says so loudly (ERROR, also on /diagnostics)."""
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("quiet", marker)], ros={"discovery_range": "LOCALHOST",
+                                                            "static_peers": ["127.0.0.1"]})
+    p = _launch(["--graph", str(g)])
+    try:
+        _wait_for(lambda: _pids(marker, "quiet"), 30, "the node")
+    finally:
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=30)
+    assert "WARNING: DDS is OPEN beyond this machine (discovery LOCALHOST, static peers 127.0.0.1)" in out, out
+    (tmp_path / "closed").mkdir()
+    p = _launch(["--graph", str(_graph(tmp_path / "closed", [_talker("quiet", tmp_path / "m2")]))])
+    try:
+        _wait_for(lambda: _pids(tmp_path / "m2", "quiet"), 30, "the node")
+    finally:
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=30)
+    assert "DDS is OPEN" not in out
+
+
 def test_node_command_line() -> None:
     s = NodeSpec(name="n", module="m.x", params=[Path("/a.yaml")], remaps={"/in": "/out"},
                  overrides={"flag": True, "path": "/tmp/a b", "channels": ["can0", "can1"]})

@@ -119,3 +119,40 @@ def test_after_a_clock_jump_back_the_node_estimates_and_publishes_on_the_new_tim
         assert new[-1][1] > e_first  # the energy counters carry on across the jump
     finally:
         node.destroy_node()
+
+
+def test_state_is_saved_only_once_the_counters_are_sane(ros_context, tmp_path):
+    """Killed before its first estimate, the node must not leave a state (SOC NaN) that its own
+    restore rejects: the previous good state, or none, is what a restart should find."""
+    import time
+
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import BatteryState
+
+    from biro_dynamics.node import DynamicsNode
+    from biro_interfaces.msg import MotorState
+
+    state = tmp_path / "state.json"
+    node = DynamicsNode(context=ros_context, parameter_overrides=[
+        Parameter("state_file", value=str(state)), Parameter("state_save_period_s", value=0.1)])
+
+    def drive(t0: float, n: int) -> None:
+        for k in range(n):
+            t = t0 + 0.02 * k
+            b = BatteryState()
+            _stamp(b, t)
+            b.voltage, b.current, b.percentage = 50.0, -10.0, 0.8
+            node.on_input("battery", b)
+            m = MotorState()
+            _stamp(m, t)
+            m.vehicle_speed_mps = 8.0
+            node.on_motor(m)
+            time.sleep(0.002)
+
+    try:
+        drive(1000.0, 40)  # 0.8 s: less than the estimate's half-window, no SOC yet
+        assert math.isnan(node.est.counters.modeled_soc) and not state.exists()
+        drive(1000.8, 100)
+        assert state.exists() and 0.0 < node.est.counters.modeled_soc <= 1.0
+    finally:
+        node.destroy_node()
