@@ -137,15 +137,14 @@ def energy_wh(t: np.ndarray, p: np.ndarray, t_from: float = -math.inf, t_to: flo
 
 
 def _children(pid: int) -> dict[int, str]:
+    """The launcher's child processes: pid -> command line."""
+    import psutil
+
     out = {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
+    for c in psutil.Process(pid).children():
         try:
-            stat = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            if int(stat[1]) == pid:
-                out[int(d.name)] = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except (OSError, IndexError, ValueError):
+            out[c.pid] = " ".join(c.cmdline())
+        except psutil.Error:
             continue
     return out
 
@@ -313,7 +312,7 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                                 f"after the restart; ride clock at the kill {f.at_s:.1f} s)")
             elif n == "recorder":
                 row.state = "previous bag repaired/closed" if all_readable else "previous bag unreadable"
-                k = _bag_gap(run.bags, bag_starts, t_kill, obs)
+                k = _bag_gap(run.bags, bag_starts, ride0 + f.at_s)
                 if k is not None:
                     rec_gaps.append(k)
                     row.gap_wh = energy_wh(t_bus, p_bus, *k)
@@ -331,7 +330,9 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
         last_stamp = max(e[0] for e in energy)
         run.total_wh = energy_wh(t_bus, p_bus, t_bus[0], last_stamp)
         run.measured_wh = max(energy)[1] / 3600.0
-        run.accounted_wh = run.measured_wh + sum(energy_wh(t_bus, p_bus, a, b) for a, b in dyn_gaps)
+        # the union of the gaps: a rejected state restarts the counters at zero, so its gap (from
+        # the ride's start) covers every earlier one
+        run.accounted_wh = run.measured_wh + sum(energy_wh(t_bus, p_bus, a, b) for a, b in union(dyn_gaps))
         # per restart up to one estimate's smoothing half-window (1 s of ride) counted before the
         # first estimate after it, plus the trapezoid ends: 1 % of the total
         p_max = float(np.nanmax(np.abs(p_bus)))
@@ -367,14 +368,25 @@ def _bag_first_stamps(bags: list[Path]) -> dict[Path, tuple[float, float]]:
     return out
 
 
-def _bag_gap(bags, spans, t_kill, obs) -> tuple[float, float] | None:
-    """The ride stretch between the bag the recorder was writing when killed and its next one."""
+def _bag_gap(bags, spans, ride_kill: float) -> tuple[float, float] | None:
+    """The ride stretch between the bag the recorder was writing at the kill (the last one that
+    starts before it) and the next bag."""
     ordered = [spans[b] for b in bags if b in spans]
     for (a0, a1), (b0, _b1) in zip(ordered, ordered[1:]):
-        if b0 - a1 > 0.1:
-            ordered.remove((a0, a1))  # each gap once
+        if a0 <= ride_kill < b0:
             return a1, b0
     return None
+
+
+def union(spans: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Overlapping (start, end) intervals merged."""
+    out: list[list[float]] = []
+    for a, b in sorted(spans):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
 
 
 def _bag_energy_wh(bag: Path) -> float:
