@@ -219,7 +219,6 @@ def main() -> None:
         for dt in (0.02, 0.2)) + "; σ scales with σ_v")
 
 
-I3_AREA_M2 = 2.38  # BMW i3 frontal area (assumption: published 2.38 m²; the bmw_i3 profile has no aero effect)
 I3_TORQUE_NM = 1.5  # |motor torque| below this counts as no traction (the i3 recuperates on lift-off otherwise)
 ARGONNE = (105.0, 6.600, 0.2604, 1443.0)  # A N, B N/(m/s), C N/(m/s)², test weight kg (../shared/data/README.md)
 
@@ -228,25 +227,22 @@ def i3_road_load(data: Path) -> None:
     """Zero-torque stretches of the 27 shared TUM i3 trips, fitted jointly; road load against Argonne's targets."""
     import dataclasses
 
-    from biro_core.importers import import_tum, read_table
+    from biro_core.importers import import_tum
     from biro_core.ride import prepare_ride
 
     prof = load_profile("bmw_i3")
+    i3_area_m2 = prof.effect_values("aero")["frontal_area_m2"]  # the profile's (BMW's 2.38 m²)
     model_j = prof.effect_values("inertia")["rotating_mass_factor"]
-    veh = dataclasses.replace(VEH, rotating_mass_factor=model_j, frontal_area_m2=I3_AREA_M2, c_a0=0.3, c_r0=0.008,
+    veh = dataclasses.replace(VEH, rotating_mass_factor=model_j, frontal_area_m2=i3_area_m2, c_a0=0.3, c_r0=0.008,
                               vehicle_mass_kg=prof.vehicle["mass_kg"], top_speed_mps=prof.vehicle["top_speed_mps"])
     runs = []
     per_sample: list[np.ndarray] = []  # (v, F from the accelerometer, F from dv/dt + g·slope) at zero torque
     for path in sorted(data.glob("Trip*.csv.gz")):
         tel = import_tum(path).telemetry
-        raw = read_table(path, delimiter=";", encoding="latin-1")
-        it, iq = raw.index("Time [s]"), raw.index("Motor Torque [Nm]")
-        t_raw = np.array([float(r[it]) for r in raw.rows])
-        tq_raw = np.array([float(r[iq]) if r[iq] else np.nan for r in raw.rows])
         prep = prepare_ride(tel, prof)
         t = np.asarray(prep.telemetry.columns["t_s"])
         v = np.asarray(prep.telemetry.columns["speed_mps"])
-        tq = np.interp(t, t_raw, tq_raw)
+        tq = np.asarray(prep.telemetry.columns[cd.TORQUE_COLUMN], dtype=float)  # the importer's motor_torque_nm
         ok = (np.abs(tq) < I3_TORQUE_NM) & (v > 5.0)
         m_eff = model_j * (veh.vehicle_mass_kg + tel.crew_mass_kg)
         if tel.has("accel_long_mps2"):
@@ -271,7 +267,7 @@ def i3_road_load(data: Path) -> None:
     fit = cd.fit_runs(veh, runs)
     print(f"{len(runs)} stretches of |motor torque| < {I3_TORQUE_NM} Nm, ≥ 5 s, above 18 km/h "
           f"({sum(r.t_s[-1] for r in runs):.0f} s); slope from the rides' fusion (accelerometer + elevation)")
-    print(f"C_a {fit.c_a:.3f} ± {fit.sigma_c_a:.3f} (A = {I3_AREA_M2} m² assumed), C_r {fit.c_r:.4f} ± "
+    print(f"C_a {fit.c_a:.3f} ± {fit.sigma_c_a:.3f} (A = {i3_area_m2} m², the profile's), C_r {fit.c_r:.4f} ± "
           f"{fit.sigma_c_r:.4f}, corr {fit.corr:+.2f}; speed RMSE {fit.rmse_speed_mps:.3f} m/s, "
           f"fit {fit.fit_ms:.0f} ms")
     for note in fit.notes:
@@ -282,7 +278,7 @@ def i3_road_load(data: Path) -> None:
     cov = fit.cov[:2, :2]
     for kmh in (30, 60, 90, 120):
         vv = kmh / 3.6
-        grad = np.array([0.5 * 1.2 * I3_AREA_M2 * vv * vv, m_ours * veh.g])
+        grad = np.array([0.5 * 1.2 * i3_area_m2 * vv * vv, m_ours * veh.g])
         ours = grad @ [fit.c_a, fit.c_r]
         sig = math.sqrt(grad @ cov @ grad)
         arg = a_n + b_n * vv + c_n * vv * vv

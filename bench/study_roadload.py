@@ -34,7 +34,7 @@ from i3_trips import SUMMER, WINTER  # noqa: E402
 from study_real_data import data_dir, stats, table  # noqa: E402
 
 from biro_core import roadload as rl  # noqa: E402
-from biro_core.diagnose import diagnose_rides  # noqa: E402
+from biro_core.diagnose import diagnose, diagnose_rides  # noqa: E402
 from biro_core.fit import fit_profile, parse_free  # noqa: E402
 from biro_core.importers import import_ride  # noqa: E402
 from biro_core.model import Model  # noqa: E402
@@ -53,7 +53,24 @@ FREE_AFTER = ["inertia.rotating_mass_factor", "drive_map", "cold_road_load"]
 FREE_AFTER_COLD = ["inertia.rotating_mass_factor", "drive_map"]  # road load and its cold factor from the torque
 FREE_BATTERY = ["inertia.rotating_mass_factor", "road_load.f0_n", "road_load.f2_n_s2_per_m2", "drive_map",
                 "cold_road_load"]
-WINTER_NAMES = ["aux_load", "extra_mass", "cold_aux_load"]
+
+
+# the bundled bmw_i3 values before issue 12 (commit e04c42c; bench/study_real_data.py): the "before" of step 3 and
+# the start of every calibration here, so the study gives the same numbers after the profile took its result
+PREVIOUS = {
+    "inertia": {"rotating_mass_factor": 1.230671},
+    "road_load": {"f0_n": 105.0, "f1_n_s_per_m": 6.6, "f2_n_s2_per_m2": 0.179368},
+    "drive_map": {"gear_ratio": 9.665, "c0_w": 313.532792, "c1_w_s_per_rad": 0.0, "c2_w_per_nm2": 0.138842,
+                  "k_power": 0.062581, "idle_power_w": 588.341787},
+    "cold_road_load": {"per_kelvin": 0.014808},
+}
+
+
+def previous_model(profile) -> Model:
+    model = Model(profile)
+    for name, values in PREVIOUS.items():
+        model = model.with_effect(name, values)
+    return model
 
 
 def convert(work: Path) -> None:
@@ -103,7 +120,7 @@ def torque_fits(loads: dict[str, rl.SteadyLoad]) -> dict[str, rl.RoadLoadFit]:
     print(f"\nwinter / summer road load at {SPEEDS_KMH} km/h: " + ", ".join(f"{r:.2f}" for r in ratio)
           + f"; mean ambient {t_w:.1f} vs {t_s:.1f} °C: {100 * (np.mean(ratio) - 1) / (20.0 - t_w):.2f} %/K below 20 °C"
           + " (the profile's cold_road_load: "
-          + f"{100 * load_profile('bmw_i3').effect_values('cold_road_load')['per_kelvin']:.2f} %/K)")
+          + f"{100 * PREVIOUS['cold_road_load']['per_kelvin']:.2f} %/K before issue 12)")
     f0_1443 = rl.at_mass(s.coeffs["f0_n"], s.mass_kg, ARGONNE_KG)
     print(f"f0 at Argonne's 1443 kg (rolling part ∝ mass): summer {f0_1443:.0f}"
           f" N (ours at {s.mass_kg:.0f} kg: {s.coeffs['f0_n']:.0f} N)")
@@ -118,7 +135,7 @@ def cross_validate(rides, loads, profile, folds: int):
     """k-fold by trip: before (bundled structure) vs after (torque road load fixed), and the battery-fit path."""
     names = [n for n, _ in rides]
     fold_of = {n: i % folds for i, n in enumerate(names)}
-    base = Model(profile)
+    base = previous_model(profile)
     before, after, after_cold, battery, f_battery = {}, {}, {}, {}, []
     for k in range(folds):
         train = [(n, r) for n, r in rides if fold_of[n] != k]
@@ -168,7 +185,7 @@ def main() -> int:
     loads = {n: rl.steady_load(r, profile, n) for n, r in rides}
     fits = torque_fits(loads)
 
-    base = Model(profile)
+    base = previous_model(profile)
     if not args.skip_cv:
         full = fit_profile(base, rides, parse_free(base, FREE_BATTERY))
         before, after, after_cold, battery, f_battery = cross_validate(rides, loads, profile, args.folds)
@@ -206,13 +223,13 @@ def main() -> int:
     warm = rl.fit_steady(summer_all, n_boot=200)
     cold = rl.cold_factor(list(loads.values()), warm)
     print(f"\ncold_road_load from the torque log: per_kelvin {cold.per_kelvin:.4f} ± {cold.sigma:.4f} 1/K "
-          f"(bootstrap by trip; the bundled profile's battery fit: "
-          f"{profile.effect_values('cold_road_load')['per_kelvin']:.4f})")
+          f"(bootstrap by trip; the battery fit before issue 12: {PREVIOUS['cold_road_load']['per_kelvin']:.4f})")
     m_c0 = m_a0.with_effect("cold_road_load", {"per_kelvin": cold.per_kelvin})
     fin_c = fit_profile(m_c0, rides, parse_free(m_c0, FREE_AFTER_COLD))
     print("after, cold factor too, calibrated on all 27: "
           + "; ".join(f"{e}: " + ", ".join(f"{k}={v:.6g}" for k, v in d.items()) for e, d in fin_c.values.items())
-          + f"; at bound: {fin_c.at_bound}")
+          + f"; at bound: {fin_c.at_bound}; in-sample: {stats(r.energy_error_pct_after for r in fin_c.rides)} "
+          f"(the profile before: {stats(r.energy_error_pct_before for r in fin_c.rides)})")
     print("\nafter, calibrated on all 27: road_load " + ", ".join(f"{k}={v:.4g}" for k, v in road.items()) + "; "
           + "; ".join(f"{e}: " + ", ".join(f"{k}={v:.6g}" for k, v in d.items()) for e, d in fin.values.items())
           + f"; at bound: {fin.at_bound}")
@@ -246,8 +263,8 @@ def winter_gap(rides, loads, before: Model, after: Model) -> None:
                       f"{100 * (ev.battery_energy_j / e_bat - 1):+.1f}"]
         rows.append(cells)
     table("4a. Winter trips: the battery energy split by the logs, kWh: motor shaft T·ω driving (+) and recuperating "
-          "(−), the rest = battery − logged aux − shaft (drive-train loss + standby); the same split of the bundled "
-          "and of the 'after' (torque road load and cold factor) profile",
+          "(−), the rest = battery − logged aux − shaft (drive-train loss + standby); the same split of the profile "
+          "before issue 12 ('bundled') and of the 'after' (torque road load and cold factor) profile",
           ["trip", "T amb °C", "T bat °C", "battery", "shaft + (log)", "shaft − (log)", "rest (log)",
            "shaft + (bundled)", "shaft − (bundled)", "rest (bundled)", "error bundled %",
            "shaft + (after)", "shaft − (after)", "rest (after)", "error after %"], rows)
@@ -269,10 +286,30 @@ def winter_gap(rides, loads, before: Model, after: Model) -> None:
     table("4c. The pack's 1-s pulse resistance −ΔV/ΔI against the battery temperature (voltage only: I²R is inside "
           "the cells, so R_i moves the SOC and the voltage, not the terminal energy that the trip error compares)",
           ["trip", "T bat °C", "R 1 s mΩ"], rows)
+    ratios = {}
+    for n, r in rides:
+        inp = r.inputs
+        shaft_w = np.nan_to_num(r.telemetry.columns[rl.TORQUE_COLUMN]) * inp.speed * gear / radius
+        mw = np.asarray(before.evaluate(inp).point.motor_force * inp.speed, dtype=float)
+        ratios[n] = integrate(np.minimum(shaft_w, 0.0), inp.t_s) / integrate(np.minimum(mw, 0.0), inp.t_s)
+    print("\nrecuperated at the motor shaft, log / bundled model: summer median "
+          f"{np.median([ratios[n] for n in SUMMER]):.2f} ({min(ratios[n] for n in SUMMER):.2f}-"
+          f"{max(ratios[n] for n in SUMMER):.2f}), winter median {np.median([ratios[n] for n in WINTER]):.2f} "
+          f"({min(ratios[n] for n in WINTER):.2f}-{max(ratios[n] for n in WINTER):.2f}); " + ", ".join(
+              f"{n} {ratios[n]:.2f}" for n in WINTER))
     winter = [(n, r) for n, r in rides if n in WINTER]
+    rows = []
+    for n, r in winter:  # what `biro diagnose TripBxx.csv` says, per trip, with the new profile
+        d = diagnose(r, after)
+        sig = [c for c in d.candidates if c.significant]
+        rows.append([n, f"{d.energy_error_pct:+.1f}", sig[0].effect if sig else "—",
+                     ", ".join(f"{k}={v:.4g}" for k, v in sig[0].params.items()) if sig else "",
+                     ", ".join(c.effect for c in sig[1:3])])
+    table("4d. `biro diagnose TripBxx.csv` per winter trip with the new bmw_i3 profile",
+          ["trip", "energy error %", "top significant", "its fit", "next"], rows)
     for tag, m in (("bundled", before), ("after", after)):
-        joint = diagnose_rides(winter, m, names=[x for x in WINTER_NAMES if not m.has(x)])
-        table(f"4b. `biro fit TripB02.csv … TripB20.csv --profile {tag} --rank` (candidates {', '.join(WINTER_NAMES)})",
+        joint = diagnose_rides(winter, m)  # every catalog candidate the model lacks
+        table(f"4b. `biro fit TripB02.csv … TripB20.csv --profile {tag} --rank`",
               ["candidate", "significant", "params", "ΔBIC", "held-out gain", "rides better held out",
                "median error after %", "reason"],
               [[c.effect, c.significant, ", ".join(f"{k}={v:.4g}" for k, v in c.params.items()), f"{c.delta_bic:.0f}",

@@ -256,8 +256,8 @@ def _blocks(ride: PreparedRide, n_blocks: int = 10) -> np.ndarray:
     return (np.floor((t - t[0]) / length).astype(int) % 2) == 0
 
 
-def judge_inputs(ride: PreparedRide, name: str, across_rides: bool = False) -> str:
-    """Why effect `name` cannot be judged on this ride ('' if it can); `across_rides`: judged jointly with others."""
+def judge_inputs(ride: PreparedRide, name: str) -> str:
+    """Why effect `name` cannot be judged on this ride ('' if it can)."""
     if name in ("grade",) and "slope" not in ride.available:
         return "the ride has no usable elevation profile (or is flat): grade cannot be judged"
     if name == "cold_road_load":
@@ -266,28 +266,6 @@ def judge_inputs(ride: PreparedRide, name: str, across_rides: bool = False) -> s
         tk = ride.inputs.ambient_temp_k
         if tk is not None and np.nanmax(293.15 - tk) <= 0.5:
             return "ambient temperature ≥ 20 °C throughout: cold_road_load has nothing to act on"
-    if name == "cold_aux_load":
-        return _cold_aux_reason(ride, across_rides)
-    return ""
-
-
-COLD_SPAN_K = 3.0  # cold_aux_load against aux_load: the cold below T_ref must vary by this much to tell them apart
-
-
-def _cold_aux_reason(ride: PreparedRide, across_rides: bool) -> str:
-    """cold_aux_load needs the ambient temperature; on one ride it is aux_load unless the cold varies along it
-    (across rides, `diagnose_rides` asks the same of the rides' mean cold)."""
-    tk = ride.inputs.ambient_temp_k
-    if "ambient_temp" not in ride.available or tk is None:
-        return "no ambient_temp_c: cold_aux_load cannot be judged"
-    ref = effect_class("cold_aux_load").defaults()["ref_temp_c"] + 273.15
-    cold = np.maximum(0.0, ref - tk[np.isfinite(tk)])
-    if cold.size == 0 or cold.max() <= 0.5:
-        return "ambient temperature ≥ 20 °C throughout: cold_aux_load has nothing to act on"
-    if not across_rides and cold.max() - cold.min() < COLD_SPAN_K:
-        return (f"the ambient temperature varies by {cold.max() - cold.min():.1f} K along the ride "
-                f"(< {COLD_SPAN_K:g} K): cold_aux_load cannot be told from aux_load on one ride "
-                "(rank it across rides: biro fit --rank)")
     return ""
 
 
@@ -523,14 +501,8 @@ def diagnose_rides(
         usable = [
             (n, r)
             for n, r in rides
-            if not judge_inputs(r, name, across_rides=True)
-            and all(needs.get(x, x) in r.available for x in effect_class(name).needs)
+            if not judge_inputs(r, name) and all(needs.get(x, x) in r.available for x in effect_class(name).needs)
         ]
-        if name == "cold_aux_load" and usable:  # one value per kelvin: the rides' mean cold must differ
-            ref = effect_class(name).defaults()["ref_temp_c"] + 273.15
-            colds = [float(np.nanmean(np.maximum(0.0, ref - r.inputs.ambient_temp_k))) for _n, r in usable]
-            if max(colds) - min(colds) < COLD_SPAN_K:
-                continue
         params = free_params(name)
         if not usable or not params:
             continue

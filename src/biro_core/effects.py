@@ -11,7 +11,7 @@ pipeline (`biro_core.model`) calls in a fixed order:
 5. `regen_force_limit_n` how much braking force the motors may recuperate (regen)
 6. `drive_loss_w`        electrical loss of motors + inverters for a wheel torque (motor_losses,
                          drive_efficiency)
-7. `aux_power_w`         electrical power of on-board consumers (aux_load, cold_aux_load)
+7. `aux_power_w`         electrical power of on-board consumers (aux_load)
 8. `internal_resistance_ohm`  the battery's series resistance (battery_resistance)
 
 Hooks take `ops` (`biro_core.ops`) so the same line evaluates a ride on numpy arrays, a simulation
@@ -25,7 +25,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from biro_core.atmosphere import ZERO_C_K
 from biro_core.errors import BiroInputError
 
 G = 9.81  # m/s², contract §2
@@ -301,29 +300,11 @@ class BatteryResistance(Effect):
         return p["r_i_ohm"]
 
 
-class ColdAuxLoad(Effect):
-    name = "cold_aux_load"
-    summary = ("P = k·max(0, T_ref − T_ambient): electrical draw that grows in the cold beyond any logged heating "
-               "(battery heating, coolant pumps, heated windows and seats)")
-    # Why: a heater that is logged is a known load (aux_power_w); what the car draws in the cold on top of it is
-    # not, and unlike aux_load it differs from trip to trip with the temperature. W per kelvin below T_ref, ≥ 0.
-    params = (
-        Param("w_per_kelvin", "W/K", 30.0, 0.0, 500.0, "electrical power per kelvin of ambient below T_ref"),
-        Param("ref_temp_c", "°C", 20.0, -20.0, 40.0, "ambient temperature above which nothing is drawn", fit=False),
-    )
-    needs = ("ambient_temp_c",)
-
-    def aux_power_w(self, p, st, ops):
-        if st.ambient_temp_k is None:
-            return 0.0
-        return p["w_per_kelvin"] * ops.maximum(0.0, p["ref_temp_c"] + ZERO_C_K - st.ambient_temp_k)
-
-
 CATALOG: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (
         Inertia, Rolling, Aero, Grade, MotorLosses, BatteryResistance, Regen, AuxLoad, Wind, ExtraMass,
-        ColdRoadLoad, RoadLoad, DriveEfficiency, ColdAuxLoad,
+        ColdRoadLoad, RoadLoad, DriveEfficiency,
     )
 }
 

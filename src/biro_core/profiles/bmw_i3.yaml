@@ -3,6 +3,13 @@
 # (Downloadable Dynamometer Database: A = 105.0 N, B = 6.600 N/(m/s), C = 0.2604 N/(m/s)^2 at a
 # test weight of 1443 kg) and guesses for the drive train; calibrated with bench/study_real_data.py
 # (docs/real-data.md: the steps, the commands, the errors on held-out trips).
+# Road load since issue 12 (docs/roadload.md, bench/study_roadload.py): f0, f1, f2 measured by the motor-torque log
+# at steady speed on the summer trips A01-A16 (roadload.fit_steady; σ by trip 44 N, 4.8 N·s/m, 0.116 N·s²/m²;
+# Argonne's A, B, C are within 2σ each, the curve is 8 % below at 60 km/h, 24 % at 120 km/h) and cold_road_load's
+# per_kelvin by the same log, winter against summer (0.0203 ± 0.0028 1/K); J and drive_map then re-fitted by
+# `biro fit` on all 27 trips with those fixed. Held out (5-fold by trip): median |energy error| 4.7 → 3.2 %, p90
+# 15.3 → 14.3 %, winter p90 6.2 → 4.9 %; in-sample on the 27 trips median -0.8 %, p90 |error| 13.5 %. The
+# three lines below are the calibration before issue 12 (study_real_data.py), which set the structure.
 # Calibrated by `biro fit` on 27 rides (TripA01.csv, TripA02.csv, TripA03.csv, TripA04.csv, TripA05.csv, TripA06.csv, TripA07.csv, TripA08.csv, TripA09.csv, TripA10.csv, TripA11.csv, TripA12.csv, TripA13.csv, TripA14.csv, TripA15.csv, TripA16.csv, TripB02.csv, TripB03.csv, TripB05.csv, TripB06.csv, TripB11.csv, TripB13.csv, TripB16.csv, TripB17.csv, TripB18.csv, TripB19.csv, TripB20.csv).
 # Fitted: inertia.rotating_mass_factor, road_load.f2_n_s2_per_m2, drive_map.c0_w, drive_map.c1_w_s_per_rad, drive_map.c2_w_per_nm2, drive_map.k_power, drive_map.idle_power_w, cold_road_load.per_kelvin.
 # Energy error after the fit: median -1.97 %, p90 |error| 14.52 %.
@@ -48,26 +55,26 @@ model:
 - cold_road_load
 effects:
   inertia:
-    rotating_mass_factor: 1.230671
-  road_load:
-    f0_n: 105.0
-    f1_n_s_per_m: 6.6
-    f2_n_s2_per_m2: 0.179368
+    rotating_mass_factor: 1.22893  # biro fit, 27 trips, road load fixed (study_roadload.py)
+  road_load:  # the motor-torque log at steady speed, summer trips (roadload.fit_steady; Argonne: 105, 6.6, 0.2604)
+    f0_n: 188.5
+    f1_n_s_per_m: 0.6823
+    f2_n_s2_per_m2: 0.2291
   grade: {}
-  drive_map:
+  drive_map:  # biro fit, 27 trips, road load and cold factor fixed (c0 at its bound 0: c1 and idle carry it)
     gear_ratio: 9.665
-    c0_w: 313.532792
-    c1_w_s_per_rad: 0.0
-    c2_w_per_nm2: 0.138842
-    k_power: 0.062581
-    idle_power_w: 588.341787
+    c0_w: 0.0
+    c1_w_s_per_rad: 1.21628
+    c2_w_per_nm2: 0.101598
+    k_power: 0.0751357
+    idle_power_w: 433.048
   battery_resistance:
     r_i_ohm: 0.1
   regen:
     max_force_n: 3500.0
     soc_limit: 0.95
-  cold_road_load:
-    per_kelvin: 0.014808
+  cold_road_load:  # the motor-torque log: winter (3-9 °C) against summer road load (roadload.cold_factor)
+    per_kelvin: 0.0203
   # not in the model (road_load replaces rolling + aero): the car's numbers for biro coastdown and the road-load
   # study. BMW i3 frontal area 2.38 m² and c_W 0.29: BMW Group press kit "The BMW i3" (2013), technical data.
   aero:
