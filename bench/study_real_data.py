@@ -12,7 +12,8 @@
    aux_load the top significant candidate, and how close is its power to the logged heating + A/C?
 6. accuracy on trips not used for calibration: leave-one-out over all 27 (each trip predicted by the
    profile calibrated on the other 26), energy_error_pct with aux_power_w given;
-7. the final profile, calibrated on all 27 (`--write-profile` writes it to src/biro_core/profiles/bmw_i3.yaml).
+7. the final profile, calibrated on all 27 (`--write-profile` writes it to WORK/bmw_i3.yaml; the bundled profile
+   has since taken its road load from the motor-torque log, bench/study_roadload.py, docs/roadload.md).
 
 Reads the data from ../shared/data or $BIRO_REAL_DATA. Prints every table; docs/real-data.md quotes them.
 Reference figures (issue 4): NREL FASTSim 3.1 median |error| 6.9–7.9 %, p90 15 %; a simple calibrated model
@@ -142,7 +143,8 @@ def leave_one_out(work: Path, base_profile: Path, trips: list[str], simple: bool
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", default="/tmp/biro-real", help="folder for the converted trips and profiles")
-    ap.add_argument("--write-profile", action="store_true", help="write the final profile into the package")
+    ap.add_argument("--write-profile", action="store_true",
+                    help="write the final profile to WORK/bmw_i3.yaml (the bundled one is study_roadload.py's)")
     ap.add_argument("--skip-loo", action="store_true", help="skip the 27 leave-one-out calibrations (~2 min)")
     args = ap.parse_args()
     work = Path(args.work)
@@ -261,7 +263,8 @@ def main() -> int:
 
     plot(ROOT / "docs" / "img" / "real-winter.png", base_err, after, aux_pairs)
     if args.write_profile:
-        write_profile(final, ROOT / "src" / "biro_core" / "profiles" / "bmw_i3.yaml")
+        # not over the bundled profile: its road load now comes from the torque log (docs/roadload.md)
+        write_profile(final, work / "bmw_i3.yaml")
     print(f"\ntotal {time.time() - t0:.0f} s")
     return 0
 
