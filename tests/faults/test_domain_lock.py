@@ -7,10 +7,18 @@ import sys
 import textwrap
 from pathlib import Path
 
-import conftest
+import pytest
 
 
-def test_two_runs_get_different_domains_and_a_dead_runs_domain_is_free_again(tmp_path: Path) -> None:
+@pytest.fixture
+def conftest(request):
+    """tests/conftest.py as pytest loaded it (a plain `import conftest` may find another folder's,
+    and importing it a second time would take a second domain)."""
+    return next(m for m in request.config.pluginmanager.get_plugins()
+                if hasattr(m, "claim_domain") and hasattr(m, "DOMAIN_LOCK"))
+
+
+def test_two_runs_get_different_domains_and_a_dead_runs_domain_is_free_again(tmp_path: Path, conftest) -> None:
     pattern = str(tmp_path / "domain-{}.lock")
     ids = range(1, 4)
     first, lock = conftest.claim_domain(ids, pattern)
@@ -38,7 +46,7 @@ def test_two_runs_get_different_domains_and_a_dead_runs_domain_is_free_again(tmp
         f.close()
 
 
-def test_this_session_holds_its_domain_lock() -> None:
+def test_this_session_holds_its_domain_lock(conftest) -> None:
     import fcntl
     import os
 
