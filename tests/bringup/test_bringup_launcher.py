@@ -209,14 +209,7 @@ def test_an_open_dds_configuration_is_reported_as_an_error(tmp_path: Path) -> No
         p.send_signal(signal.SIGINT)
         out, _ = p.communicate(timeout=30)
     assert "WARNING: DDS is OPEN beyond this machine (discovery LOCALHOST, static peers 127.0.0.1)" in out, out
-    (tmp_path / "closed").mkdir()
-    p = _launch(["--graph", str(_graph(tmp_path / "closed", [_talker("quiet", tmp_path / "m2")]))])
-    try:
-        _wait_for(lambda: _pids(tmp_path / "m2", "quiet"), 30, "the node")
-    finally:
-        p.send_signal(signal.SIGINT)
-        out, _ = p.communicate(timeout=30)
-    assert "DDS is OPEN" not in out
+    # (the closed default says nothing: test_replay_end_stops_graph_with_exit_0)
 
 
 def test_node_command_line() -> None:
@@ -371,7 +364,7 @@ def test_replay_end_stops_graph_with_exit_0(tmp_path: Path) -> None:
     out, _ = p.communicate(timeout=40)
     assert p.returncode == 0, out
     assert "source finished the replay" in out and "all nodes stopped" in out
-    assert "restarting" not in out
+    assert "restarting" not in out and "DDS is OPEN" not in out  # LOCALHOST, no peers: nothing to warn of
     assert not any(_alive(pid) for pid in _pids(marker, "other"))
     assert time.monotonic() - t0 < 30
 
