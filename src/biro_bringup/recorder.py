@@ -64,7 +64,6 @@ def relative(topic: str) -> str:
 class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("recorder", **kwargs)
-        os.umask(0o077)  # the rides say where a customer drove: private to the service user
         out = declare(self, "output_dir", "rides", "folder for the ride bags (one sub-folder per ride)")
         ns = self.get_namespace().rstrip("/")
         cfg = RecorderConfig(
@@ -229,6 +228,7 @@ class RecorderNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    os.umask(0o077)  # the rides say where a customer drove: private to the service user (the process only)
     return run_node(RecorderNode, argv)
 
 
