@@ -128,7 +128,7 @@ def battery_fields(s: Sample, design_capacity_ah: float = 111.0, idle_current_a:
     else:
         status = POWER_SUPPLY_STATUS_NOT_CHARGING
     soc = v.get("PackSoc", NAN)
-    t_max, t_min = v.get("BatteryTempMax", NAN), v.get("BatteryTempMin", NAN)
+    t_max = v.get("BatteryTempMax", NAN)
     return {
         "voltage": v.get("PackVoltage", NAN),
         "current": current,
@@ -140,7 +140,9 @@ def battery_fields(s: Sample, design_capacity_ah: float = 111.0, idle_current_a:
         "power_supply_status": status,
         "power_supply_technology": POWER_SUPPLY_TECHNOLOGY_LIPO,
         "present": True,
-        "cell_temperature": [t for t in (t_min, t_max) if math.isfinite(t)],
+        # per cell or none: the bus has only the pack's hottest and coldest sensor, not one per cell
+        # (earlier releases held [t_min, t_max] here; the coldest stays in the CAN log and its telemetry export)
+        "cell_temperature": [],
         "location": "Biro 48 V pack",
     }
 

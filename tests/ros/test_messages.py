@@ -56,8 +56,6 @@ def test_battery_cell_temperature_is_per_cell_or_empty() -> None:
     s = Sample(message="BMS_PACK", bus_time=1.0, raw_time=1.0, signals={
         "PackVoltage": 50.0, "PackCurrent": 10.0, "PackSoc": 80.0, "BatteryTempMax": 24.0, "BatteryTempMin": 19.0})
     f = convert.battery_fields(s, 111.0)
-    if len(f["cell_temperature"]) == 2:
-        pytest.skip("biro_can_bridge.convert still sends [t_min, t_max] (H4's file; requested)")
     assert list(f["cell_temperature"]) == [] and f["temperature"] == 24.0
 
 
