@@ -481,6 +481,10 @@ class Supervisor:
                                               namespace=c.spec.namespace)
             except lifecycle.LifecycleError as exc:  # it exits 2 on a bad configuration: step() stops the graph
                 self.report(f"{c.spec.name}: {exc}", 2, c)
+                if self._replaying(c):  # a replay source never activated never ends: stop, do not hang
+                    self.exit_code = 1
+                    self.stop_requested = True
+                    self.report(f"{c.spec.name} could not be activated: stopping the replay", 2, c)
             c.spec.overrides["autostart"] = True  # a (live) restart configures and activates itself
             if self.stop_requested:
                 return

@@ -96,14 +96,21 @@ class CanBridgeNode(LifecycleNode):
         self._start_at = math.inf
         self._last_clock = math.nan
         self.configure_error = ""
-        self.p = self._declare_parameters()
-        self.diagnostics = diag.DiagnosticsPublisher(self, self._statuses, period_s=self.p["diagnostics_period_s"],
-                                                     stamp=self._diagnostics_stamp)
-        if self.p["autostart"]:
-            self.trigger_configure()
-            if self.state_label() != "inactive":
-                raise ValueError(self.configure_error or "configure failed")
-            self.trigger_activate()
+        try:
+            self.p = self._declare_parameters()
+            self.diagnostics = diag.DiagnosticsPublisher(self, self._statuses,
+                                                         period_s=self.p["diagnostics_period_s"],
+                                                         stamp=self._diagnostics_stamp)
+            if self.p["autostart"]:
+                self.trigger_configure()
+                if self.state_label() != "inactive":
+                    raise ValueError(self.configure_error or "configure failed")
+                self.trigger_activate()
+        except Exception:
+            # a refused configuration must not leave a half-made node behind: its lifecycle services
+            # would stay discoverable under this name and answer for a later bridge of the same name
+            self.destroy_node()
+            raise
 
     def state_label(self) -> str:
         """unconfigured / inactive / active / finalized (the lifecycle primary state)."""

@@ -32,12 +32,13 @@ TOPICS = {
 }
 
 
-def _bridge(ctx, **params):
+def _bridge(ctx, node_kwargs: dict | None = None, **params):
     from rclpy.parameter import Parameter
 
     from biro_can_bridge.node import CanBridgeNode
 
-    return CanBridgeNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    return CanBridgeNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+                         **(node_kwargs or {}))
 
 
 def _listener(ctx, got: dict[str, list]):
@@ -178,16 +179,19 @@ def test_live_virtual_bus_and_stale_diagnostics(ros_context) -> None:
 
 
 def test_bad_parameters_are_refused_with_their_name(ros_context, tmp_path: Path) -> None:
+    # in a namespace of its own: a refused bridge of this test process must never be what a later
+    # test's launcher finds as /can_bridge in the same domain (a whole-suite run hung on that)
+    ns = {"namespace": "refused_bridge_test"}
     with pytest.raises(ValueError, match="log_path"):
-        _bridge(ros_context, source="log", log_path="")
+        _bridge(ros_context, ns, source="log", log_path="")
     with pytest.raises(ValueError, match="log_path.*not found"):
-        _bridge(ros_context, source="log", log_path=str(tmp_path / "missing.log"))
+        _bridge(ros_context, ns, source="log", log_path=str(tmp_path / "missing.log"))
     with pytest.raises(ValueError, match="'source'"):
-        _bridge(ros_context, source="vcan")
+        _bridge(ros_context, ns, source="vcan")
     bad = tmp_path / "bad.dbc"
     bad.write_text("this is not a DBC")
     with pytest.raises(ValueError, match="dbc_path"):
-        _bridge(ros_context, source="virtual", channels=["x"], dbc_path=str(bad))
+        _bridge(ros_context, ns, source="virtual", channels=["x"], dbc_path=str(bad))
 
 
 def test_node_process_exits_0_at_end_of_log_and_2_on_bad_parameter(tmp_path: Path) -> None:
