@@ -23,7 +23,6 @@ import numpy as np
 from biro_core.atmosphere import air_density
 from biro_core.effects import G, RideState
 from biro_core.model import Model
-from biro_core.numerics import savgol_coeffs
 from biro_core.ops import SCALAR
 from biro_core.ride import SPEED_WINDOW_S
 
@@ -161,7 +160,10 @@ class LiveEstimator:
     def _coeffs(self, m: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
         key = (m, round(dt, 6))  # µs: nanosecond jitter of the stamps must not defeat the cache
         if key not in self._coeff_cache:
-            self._coeff_cache[key] = (savgol_coeffs(m, POLY_ORDER), savgol_coeffs(m, POLY_ORDER, deriv=1, delta=dt))
+            from scipy.signal import savgol_coeffs
+
+            self._coeff_cache[key] = (savgol_coeffs(m, POLY_ORDER, use="dot"),
+                                      savgol_coeffs(m, POLY_ORDER, deriv=1, delta=dt, use="dot"))
         return self._coeff_cache[key]
 
     def _estimate(self, k: int, edge: bool = False) -> Estimate:

@@ -2,23 +2,7 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-
-
-def savgol_coeffs(m: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
-    """scipy.signal.savgol_coeffs(m, order, deriv, delta, use="dot") for an odd, centred window, in numpy.
-
-    The live estimator needs these at its first sample: importing scipy.signal there costs seconds of
-    a restarted node on a busy onboard computer (issue 13), and the coefficients are one pseudo-inverse
-    row of the window's Vandermonde matrix.
-    """
-    if m % 2 != 1 or order >= m:
-        raise ValueError(f"savgol window {m} must be odd and longer than the order {order}")
-    half = (m - 1) // 2
-    x = np.arange(-half, half + 1, dtype=float)
-    return np.linalg.pinv(np.vander(x, order + 1, increasing=True))[deriv] * math.factorial(deriv) / delta**deriv
 
 
 def cumulative_trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:

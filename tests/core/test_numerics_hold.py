@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from biro_core.numerics import hold_last
 
@@ -27,21 +26,3 @@ def test_lookahead_lets_a_frame_just_after_the_grid_point_count() -> None:
 def test_no_source_samples_gives_nan_not_an_index_error() -> None:
     out = hold_last(np.zeros(0), np.zeros(0), np.array([0.0, 1.0]), max_age=1.0)
     assert out.shape == (2,) and np.isnan(out).all()
-
-
-@pytest.mark.parametrize("m, deriv, delta", [(5, 0, 1.0), (11, 1, 0.02), (51, 0, 1.0), (51, 1, 0.1), (9, 2, 0.5)])
-def test_savgol_coeffs_equal_scipys(m: int, deriv: int, delta: float) -> None:
-    """The numpy coefficients the live estimator uses are scipy's, so live and offline still agree."""
-    from scipy.signal import savgol_coeffs as scipy_coeffs
-
-    from biro_core.numerics import savgol_coeffs
-
-    want = scipy_coeffs(m, 3, deriv=deriv, delta=delta, use="dot")
-    assert np.max(np.abs(savgol_coeffs(m, 3, deriv=deriv, delta=delta) - want)) < 1e-12 * max(1.0, np.max(np.abs(want)))
-
-
-def test_savgol_coeffs_reject_an_even_window() -> None:
-    from biro_core.numerics import savgol_coeffs
-
-    with pytest.raises(ValueError, match="odd"):
-        savgol_coeffs(10, 3)
