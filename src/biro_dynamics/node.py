@@ -82,6 +82,9 @@ class DynamicsNode(Node):
         self._last_save = time.monotonic()
         self._save_failed = False
 
+        # The estimator's first estimate imports scipy.signal (seconds on a busy machine): import it
+        # here, before the subscriptions exist (readiness), not on the first sample with queues filling.
+        import scipy.signal  # noqa: F401
         from sensor_msgs.msg import BatteryState, FluidPressure, Temperature
 
         from biro_interfaces.msg import (
