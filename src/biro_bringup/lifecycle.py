@@ -19,6 +19,9 @@ from typing import Any
 TRANSITIONS = {"configure": "TRANSITION_CONFIGURE", "cleanup": "TRANSITION_CLEANUP",
                "activate": "TRANSITION_ACTIVATE", "deactivate": "TRANSITION_DEACTIVATE",
                "shutdown": "TRANSITION_{STATE}_SHUTDOWN"}
+# the primary state each transition ends in when it succeeds
+GOAL_STATE = {"configure": "inactive", "cleanup": "unconfigured", "activate": "active", "deactivate": "inactive",
+              "shutdown": "finalized"}
 
 
 class LifecycleError(RuntimeError):
@@ -50,17 +53,27 @@ def _call(node: Any, srv_type: Any, service: str, request: Any, timeout_s: float
 
     client = node.create_client(srv_type, service)
     own = executor is None
+    deadline = time.monotonic() + timeout_s
     try:
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise LifecycleError(f"{service}: no such service after {timeout_s:g} s")
-        future = client.call_async(request)
         if own:
             executor = SingleThreadedExecutor(context=node.context)
             executor.add_node(node)
-        executor.spin_until_future_complete(future, timeout_sec=timeout_s)
-        if not future.done():
-            raise LifecycleError(f"{service}: no answer within {timeout_s:g} s")
-        return future.result()
+        # wait_for_service is true once any server of that name is in the graph; a request sent before
+        # the node's own server has matched goes nowhere (or to a stale one). So ask again, with a
+        # growing wait, until the deadline; callers make a repeated request harmless.
+        attempt_s = 1.0
+        while True:
+            future = client.call_async(request)
+            wait_s = min(attempt_s, max(0.0, deadline - time.monotonic()))
+            executor.spin_until_future_complete(future, timeout_sec=wait_s)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            if time.monotonic() >= deadline:
+                raise LifecycleError(f"{service}: no answer within {timeout_s:g} s")
+            attempt_s *= 2.0
     finally:
         if own and executor is not None:
             executor.remove_node(node)
@@ -89,7 +102,9 @@ def change_state(node: Any, target: str, transition: str, timeout_s: float = 10.
     request = ChangeState.Request()
     request.transition.id = getattr(Transition, constant)
     if not _call(node, ChangeState, f"{target}/change_state", request, timeout_s, executor).success:
-        raise LifecycleError(f"{target}: transition '{transition}' refused")
+        # a repeated request (see _call) finds the transition already made: that is success
+        if get_state(node, target, timeout_s, executor) != GOAL_STATE[transition]:
+            raise LifecycleError(f"{target}: transition '{transition}' refused")
 
 
 def activate_when_ready(node: Any, name: str, wait_ready: Callable[[], Any] | None = None, *,
