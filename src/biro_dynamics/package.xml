@@ -16,6 +16,7 @@
   <exec_depend>biro_interfaces</exec_depend>
   <exec_depend>biro_core</exec_depend>
   <exec_depend>biro_ros</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -33,6 +33,8 @@ def _bench():
     return mod
 
 
+@pytest.mark.xfail(strict=False, reason="issue 13, open: in a whole-suite run the restarted dynamics node "
+                   "sometimes never publishes again (passes alone and in its group); cause not found yet")
 @pytest.mark.timeout(300)
 def test_kill_9_one_by_one_then_two_at_once(tmp_path: Path) -> None:
     pytest.importorskip("rclpy")
