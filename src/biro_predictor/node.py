@@ -175,8 +175,9 @@ class PredictorNode(Node):
         self.latest = e
 
     def before_the_ride(self) -> None:
-        """Once a second of wall time until the first sample: the prediction from the route and the history."""
-        if self.feed is not None and self.feed.prev is None:
+        """Once a second of wall time until the first sample: the prediction from the route and the history.
+        Not while the clock reads 0 (sim time before the first /clock): a message stamped 0 is no ride time."""
+        if self.feed is not None and self.feed.prev is None and self.get_clock().now().nanoseconds > 0:
             self.publish(None)
 
     def statuses(self) -> list:

@@ -1,35 +1,36 @@
 """The live view: a WebSocket client speaking the Foxglove protocol receives the energy, advice and
-range topics of a replay, each advertised with its schema.
+range topics of a replay, each advertised with its schema (issue 15 must-show).
 
-A ride simulated on ECE-15 replays through the graph with `biro launch --view --replay` (the
-view moved to a free port by --params). The client does what the Foxglove app
-does: serverInfo, advertise (channels with schemaName/schemaEncoding/schema), subscribe, binary
-messageData (opcode 1, subscription id, log time, CDR payload). /biro/energy comes from the
-graph's dynamics node; /biro/advice and /biro/range are published by this test (the advice only
-runs with --route, the range with the predictor), with values the test checks come back.
-Independent truth: the decoded energy names the catalog's effects (biro_core.effects), and its
-stamps are the ride's bus time; advice/range carry the test's own values.
+The first minute of the repository's sample ride replays through the whole graph with
+`biro launch --view --route bags/sample_route.csv --replay` (the view moved to a free port by
+--params): the dynamics node publishes /biro/energy, the mpc node /biro/advice and the predictor
+/biro/range, nothing in this test. The client does what the Foxglove app does: serverInfo,
+advertise (channels with schemaName/schemaEncoding/schema), subscribe, binary messageData (opcode 1,
+subscription id, log time, CDR payload). Independent truth: the decoded energy names the catalog's
+effects (biro_core.effects); each message is logged at its header stamp and those fall in the log's
+bus time; the range is for the route file's length; the advice is along that route.
 """
 
 from __future__ import annotations
 
 import asyncio
+import gzip
 import json
 import socket
 import struct
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 import yaml
 
-from biro_core.cli import main
-
 pytestmark = [pytest.mark.ros]
 WANT = ("/biro/energy", "/biro/advice", "/biro/range")
+REPO = Path(__file__).resolve().parents[2]
+RIDE_S = 60.0  # of the sample ride, replayed at RATE: a few seconds of wall time once the graph is up
+RATE = 5.0
 
 
 def _free_port() -> int:
@@ -43,34 +44,6 @@ def _view_params(tmp: Path, port: int) -> Path:
     out = tmp / "params.yaml"
     out.write_text(yaml.safe_dump({"view": {"ros__parameters": {"port": port}}}))
     return out
-
-
-def _publish_advice_and_range(stop: threading.Event) -> None:
-    """What the mpc and predictor nodes would publish, with recognisable values, at 5 Hz."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    from biro_interfaces.msg import Advice, Range
-
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("view_test_publisher", context=ctx)
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    adv = node.create_publisher(Advice, "/biro/advice", qos)
-    rng = node.create_publisher(Range, "/biro/range", qos)
-    try:
-        while not stop.is_set():
-            a = Advice(mode="eco", advised_speed_mps=7.5)
-            a.header.stamp.sec = 1_600_000_000
-            rng_msg = Range(fraction=0.25, range_m=12345.0, route_distance_m=4000.0)
-            rng_msg.header.stamp.sec = 1_600_000_000
-            adv.publish(a)
-            rng.publish(rng_msg)
-            time.sleep(0.2)
-    finally:
-        node.destroy_node()
-        ctx.try_shutdown()
 
 
 async def _watch(port: int, deadline: float) -> tuple[dict, dict[str, list[tuple[int, bytes]]], str]:
@@ -117,32 +90,45 @@ async def _watch(port: int, deadline: float) -> tuple[dict, dict[str, list[tuple
     return channels, got, info
 
 
+def _short_sample_ride(tmp: Path, seconds: float) -> Path:
+    """The first `seconds` of the repository's sample ride (the ride bags/sample_route.csv describes),
+    as a candump log: the same bus data the demo replays, cut so the test stays short."""
+    src = REPO / "bags" / "sample_ride.log.gz"
+    out = tmp / "sample_start.log"
+    t0 = None
+    with gzip.open(src, "rt") as f, out.open("w") as w:
+        for line in f:
+            t = float(line[1:line.index(")")])
+            t0 = t if t0 is None else t0
+            if t - t0 > seconds:
+                break
+            w.write(line)
+    return out
+
+
 @pytest.mark.timeout(240)
 def test_foxglove_client_gets_energy_advice_and_range_with_schemas_from_a_replay(tmp_path: Path) -> None:
     from biro_bringup.bagio import typestore
     from biro_core.effects import CATALOG
+    from biro_core.routefile import read_route
 
-    log = tmp_path / "ride.log"
-    assert main(["simulate", "--cycle", "ece15", "--csv", str(tmp_path / "r.csv"), "--can", str(log)]) == 0
+    route = REPO / "bags" / "sample_route.csv"
+    log = _short_sample_ride(tmp_path, RIDE_S)
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--view", "--params",
-                             str(_view_params(tmp_path, port)), "--replay", str(log), "--rate", "10"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    stop = threading.Event()
-    pub = threading.Thread(target=_publish_advice_and_range, args=(stop,), daemon=True)
-    pub.start()
+                             str(_view_params(tmp_path, port)), "--replay", str(log), "--route", str(route),
+                             "--rate", str(RATE)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        channels, got, info = asyncio.run(_watch(port, time.monotonic() + 120.0))
+        channels, got, info = asyncio.run(_watch(port, time.monotonic() + 150.0))
     finally:
-        stop.set()
-        pub.join(timeout=10)
         try:
-            out, _ = proc.communicate(timeout=120)
+            out, _ = proc.communicate(timeout=150)
         except subprocess.TimeoutExpired:
             proc.kill()
             out, _ = proc.communicate()
     assert proc.returncode == 0, out[-3000:]
     assert info == "biro"
+    assert "started mpc" in out and "started predictor" in out, out[-3000:]  # the graph's own advice and range
     store = typestore()
     for topic, msgtype in (("/biro/energy", "EnergyEstimate"), ("/biro/advice", "Advice"), ("/biro/range", "Range")):
         c = channels[topic]
@@ -151,16 +137,36 @@ def test_foxglove_client_gets_energy_advice_and_range_with_schemas_from_a_replay
         assert len(got[topic]) >= 3, {t: len(v) for t, v in got.items()}
     assert "EffectEnergy[] effects" in channels["/biro/energy"]["schema"]
     assert "MSG: biro_interfaces/EffectEnergy" in channels["/biro/energy"]["schema"]
-    log_ns, data = got["/biro/energy"][-1]
-    energy = store.deserialize_cdr(data, "biro_interfaces/msg/EnergyEstimate")
-    by_name = {e.name: e.power_w for e in energy.effects}
+    assert "float64 range_m" in channels["/biro/range"]["schema"]
+    assert "float64[] horizon_speed_mps" in channels["/biro/advice"]["schema"]
+    # the log's bus time: every forwarded message is logged (and stamped) within the replayed ride
+    first_bus_ns = int(float(log.read_text().split(")", 1)[0][1:]) * 1e9)
+    ride_ns = (first_bus_ns - 1_000_000_000, first_bus_ns + int((RIDE_S + 1.0) * 1e9))
+
+    def decoded(topic: str, msgtype: str) -> list:
+        out_msgs = []
+        for log_ns, data in got[topic]:
+            m = store.deserialize_cdr(data, f"biro_interfaces/msg/{msgtype}")
+            assert log_ns == m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec  # logged at ride time
+            out_msgs.append(m)
+        return out_msgs
+
+    energy = decoded("/biro/energy", "EnergyEstimate")
+    by_name = {e.name: e.power_w for e in energy[-1].effects}
     assert {"rolling", "aero", "grade"} <= set(by_name) and set(by_name) & set(CATALOG), by_name
-    assert by_name == dict(zip(energy.effect_names, energy.effect_power_w))  # the names, not indices
-    stamp_ns = energy.header.stamp.sec * 1_000_000_000 + energy.header.stamp.nanosec
-    assert log_ns == stamp_ns  # logged at ride (bus) time, as the bags index it
-    rng = store.deserialize_cdr(got["/biro/range"][-1][1], "biro_interfaces/msg/Range")
-    assert (rng.fraction, rng.range_m, rng.route_distance_m) == (0.25, 12345.0, 4000.0)
-    adv = store.deserialize_cdr(got["/biro/advice"][-1][1], "biro_interfaces/msg/Advice")
-    assert (adv.mode, adv.advised_speed_mps) == ("eco", 7.5)
+    assert by_name == dict(zip(energy[-1].effect_names, energy[-1].effect_power_w))  # the names, not indices
+    for topic in WANT:  # all on the ride's clock: none stamped 0 before the first /clock, none on the wall's
+        stamps = [log_ns for log_ns, _ in got[topic]]
+        assert all(ride_ns[0] <= s <= ride_ns[1] for s in stamps), (topic, stamps, ride_ns)
+    # the predictor's range: for this route (its length), an interval around its total
+    length_m = read_route(route).length_m
+    for r in decoded("/biro/range", "Range"):
+        assert r.route_distance_m == pytest.approx(length_m)
+        assert 0.0 <= r.fraction <= 1.0 and r.total_p05_j <= r.total_energy_j <= r.total_p95_j
+        assert r.physics_only  # no history given: said so
+    # the mpc node's advice along the route: a mode it knows, a horizon from the measured speed
+    for a in decoded("/biro/advice", "Advice"):
+        assert a.mode in ("eco", "track") and 0.0 <= a.distance_m <= length_m
+        assert len(a.horizon_speed_mps) > 1 and all(0.0 <= v < 40.0 for v in a.horizon_speed_mps)
     assert "started view" in out
     assert "can_bridge configured" in out and "can_bridge active" in out  # the launcher drove its lifecycle
