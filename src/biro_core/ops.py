@@ -24,14 +24,14 @@ def _scalar_where(cond: Any, a: Any, b: Any) -> Any:
 
 NUMPY = SimpleNamespace(
     name="numpy",
-    sin=np.sin, cos=np.cos, sqrt=np.sqrt, abs=np.abs, atan=np.arctan, tanh=np.tanh,
+    sin=np.sin, cos=np.cos, sqrt=np.sqrt, abs=np.abs, atan=np.arctan, tanh=np.tanh, exp=np.exp,
     maximum=np.maximum, minimum=np.minimum, where=_np_where,
     lt=np.less, gt=np.greater, logical_and=np.logical_and,
 )
 
 SCALAR = SimpleNamespace(
     name="scalar",
-    sin=math.sin, cos=math.cos, sqrt=math.sqrt, abs=abs, atan=math.atan, tanh=math.tanh,
+    sin=math.sin, cos=math.cos, sqrt=math.sqrt, abs=abs, atan=math.atan, tanh=math.tanh, exp=math.exp,
     maximum=max, minimum=min, where=_scalar_where,
     lt=lambda a, b: a < b, gt=lambda a, b: a > b, logical_and=lambda a, b: a and b,
 )
@@ -42,7 +42,7 @@ def _casadi_ns() -> SimpleNamespace:
 
     return SimpleNamespace(
         name="casadi",
-        sin=ca.sin, cos=ca.cos, sqrt=ca.sqrt, abs=ca.fabs, atan=ca.atan, tanh=ca.tanh,
+        sin=ca.sin, cos=ca.cos, sqrt=ca.sqrt, abs=ca.fabs, atan=ca.atan, tanh=ca.tanh, exp=ca.exp,
         maximum=ca.fmax, minimum=ca.fmin, where=lambda c, a, b: ca.if_else(c, a, b),
         lt=lambda a, b: a < b, gt=lambda a, b: a > b, logical_and=ca.logic_and,
     )
