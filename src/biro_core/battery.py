@@ -54,35 +54,45 @@ class Battery:
         f = ca.interpolant("ocv", "linear", [list(self._soc)], list(self.cells * self._cell_v))
         return f(soc)
 
-    def current_casadi(self, power_w: Any, soc: Any, disc_floor_v2: float = 1.0) -> Any:
+    def current_casadi(self, power_w: Any, soc: Any, disc_floor_v2: float = 1.0, r_i_ohm: Any = None) -> Any:
         """Eq. 6's stable root as a CasADi expression (the MPC), the same as `solve`: I = (V_oc − sqrt(V_oc² −
         4·R·P)) / (2R). The discriminant is floored at `disc_floor_v2` (V²), not 0, so that a plan's gradient
-        stays finite at the pack's maximum-power point instead of leaving the solver's domain."""
+        stays finite at the pack's maximum-power point instead of leaving the solver's domain. `r_i_ohm`: a
+        resistance for the state (`Model.internal_resistance` on CASADI, e.g. a cold pack's), else the constant."""
         import casadi as ca
 
         v_oc = self.ocv_casadi(soc)
+        if r_i_ohm is not None and self.r_i_ohm > 0:
+            r = r_i_ohm
+            return (v_oc - ca.sqrt(ca.fmax(v_oc * v_oc - 4.0 * r * power_w, disc_floor_v2))) / (2.0 * r)
         r = self.r_i_ohm
         if r > 0:
             return (v_oc - ca.sqrt(ca.fmax(v_oc * v_oc - 4.0 * r * power_w, disc_floor_v2))) / (2.0 * r)
         return power_w / v_oc
 
-    def solve(self, power_w: Any, soc: Any) -> BatteryResult:
+    def solve(self, power_w: Any, soc: Any, r_i_ohm: Any = None) -> BatteryResult:
         """Current that delivers terminal power `power_w` at `soc`, solving eq. 6 for I (numpy).
 
         I = (V_oc − sqrt(V_oc² − 4·R·P)) / (2R), the root on the stable branch. Where V_oc² < 4RP the
         pack cannot deliver P at any current: the current is held at the maximum-power point V_oc/2R
-        and the sample is flagged, never silently clipped.
+        and the sample is flagged, never silently clipped. `r_i_ohm`: the series resistance per sample (Ω,
+        `Model.internal_resistance`: a cold pack's is higher); None = the pack's constant `self.r_i_ohm`.
         """
         p = np.asarray(power_w, dtype=float)
+        if r_i_ohm is not None:
+            r = np.asarray(r_i_ohm, dtype=float)
+            if self.r_i_ohm > 0 and np.all(np.isfinite(r) & (r > 0)):
+                return self._solve(p, self.ocv(soc), np.sqrt, np.maximum, r)
         return self._solve(p, self.ocv(soc), np.sqrt, np.maximum)
 
-    def solve_one(self, power_w: float, soc: float) -> BatteryResult:
+    def solve_one(self, power_w: float, soc: float, r_i_ohm: float | None = None) -> BatteryResult:
         """`solve` for one sample on plain floats (the live node calls it 50 times a second)."""
-        return self._solve(float(power_w), float(self.ocv(soc)), math.sqrt, max)
+        r = None if r_i_ohm is None or not (self.r_i_ohm > 0 and math.isfinite(r_i_ohm) and r_i_ohm > 0) else r_i_ohm
+        return self._solve(float(power_w), float(self.ocv(soc)), math.sqrt, max, r)
 
-    def _solve(self, p: Any, v_oc: Any, sqrt: Any, maximum: Any) -> BatteryResult:
-        r = self.r_i_ohm
-        if r > 0:
+    def _solve(self, p: Any, v_oc: Any, sqrt: Any, maximum: Any, r_i_ohm: Any = None) -> BatteryResult:
+        r = self.r_i_ohm if r_i_ohm is None else r_i_ohm
+        if r_i_ohm is not None or r > 0:
             disc = v_oc * v_oc - 4.0 * r * p
             impossible = disc < 0
             current = (v_oc - sqrt(maximum(disc, 0.0))) / (2.0 * r)

@@ -13,6 +13,10 @@ pipeline (`biro_core.model`) calls in a fixed order:
                          drive_efficiency)
 7. `aux_power_w`         electrical power of on-board consumers (aux_load)
 8. `internal_resistance_ohm`  the battery's series resistance (battery_resistance)
+9. `regen_power_limit_w` a cap on the recuperated power at the motor shaft, W (cold_regen_limit); the
+                         regen force limit becomes min(Σ regen_force_limit_n, cap / v)
+10. `resistance_factor`  a factor on the series resistance for the state, e.g. the cell temperature
+                         (battery_resistance_temp)
 
 Hooks take `ops` (`biro_core.ops`) so the same line evaluates a ride on numpy arrays, a simulation
 step on floats and the MPC on CasADi symbols. Signs: speed ≥ 0 along travel; slope = rise/run,
@@ -54,6 +58,7 @@ class RideState:
     ambient_temp_k: Any = None  # K; None = unknown
     air_density: Any = 1.2  # kg/m³
     soc: Any = 0.8  # state of charge used for regen gating, fraction 0..1
+    battery_temp_k: Any = None  # cell (pack) temperature, K; None = unknown: its effects are inactive
 
 
 @dataclass
@@ -103,6 +108,12 @@ class Effect:
 
     def internal_resistance_ohm(self, p: dict[str, Any]) -> float:
         return 0.0
+
+    def regen_power_limit_w(self, p: dict[str, Any], st: RideState, ops: Any) -> Any:
+        return math.inf
+
+    def resistance_factor(self, p: dict[str, Any], st: RideState, ops: Any) -> Any:
+        return 1.0
 
     # helpers ----------------------------------------------------------------------------------
     @classmethod
@@ -300,11 +311,71 @@ class BatteryResistance(Effect):
         return p["r_i_ohm"]
 
 
+def _exp(x: Any, ops: Any) -> Any:
+    """e^x on any ops: `ops.exp` where the namespace has it, else the exact identity (1 + tanh(x/2)) / (1 − tanh(x/2))
+    (relative error ~1e-13 for |x| < 10, the range the bounded parameters allow)."""
+    f = getattr(ops, "exp", None)
+    if f is not None:
+        return f(x)
+    h = ops.tanh(0.5 * x)
+    return (1.0 + h) / (1.0 - h)
+
+
+T_REF_K = 298.15  # 25 °C: the temperature a pack's datasheet resistance is stated at
+
+
+class BatteryResistanceTemp(Effect):
+    """R_i(T) = R_i · exp(B · (1/T_cell − 1/T_ref)): the series resistance of `battery_resistance` at the cell
+    temperature. Why: the electrolyte's ionic conductivity and the charge-transfer kinetics are thermally
+    activated (Arrhenius), so a Li-ion cell's resistance roughly doubles from 25 °C to 5 °C; B = E_a/R_gas in K
+    (E_a ≈ 20-40 kJ/mol for the pulse resistance of NMC/graphite cells, B ≈ 2400-4800 K). `battery_resistance`'s
+    r_i_ohm is then the value at T_ref. Without a cell temperature (`battery_temp_c` column) the factor is 1.
+    I²R is lost inside the cells: it moves the voltage, the current and the SOC (eq. 6-7), never the terminal
+    power V·I, so a power residual cannot judge it (the voltage does: `fit.fit_resistance_temp`)."""
+
+    name = "battery_resistance_temp"
+    summary = "R_i(T_cell) = R_i·exp(B·(1/T_cell − 1/T_ref)) (Arrhenius): a cold pack's resistance rises"
+    params = (
+        Param("activation_k", "K", 3000.0, 0.0, 8000.0, "B = E_a/R_gas: thermal activation of the resistance"),
+        Param("ref_temp_k", "K", T_REF_K, 253.15, 333.15, "T_ref at which battery_resistance's r_i_ohm holds",
+              fit=False),
+    )
+    needs = ("battery_temp",)
+
+    def resistance_factor(self, p, st, ops):
+        if st.battery_temp_k is None:
+            return 1.0
+        # clipped to −40 … 80 °C so a sensor's garbage cannot make the exponent explode (×190 at most)
+        t = ops.minimum(ops.maximum(st.battery_temp_k, 233.15), 353.15)
+        return _exp(p["activation_k"] * (1.0 / t - 1.0 / p["ref_temp_k"]), ops)
+
+
+class ColdRegenLimit(Effect):
+    """The BMS limits the charge current of a cold pack (lithium plating on the graphite anode below ~10-15 °C),
+    so the motors may recuperate at most P_max(T) = k·max(0, T_cell − T_0) at the motor shaft; the friction brakes
+    take the rest. The regen force limit becomes min(regen's, P_max/v). A linear derating in temperature is what
+    BMS charge-current tables approximate between their zero point T_0 and full current; above that the car's own
+    `regen` limit (a force) is the smaller one. Without a cell temperature the cap is absent."""
+
+    name = "cold_regen_limit"
+    summary = "recuperated power at the motor shaft ≤ k·max(0, T_cell − T_0): the BMS's charge limit when cold"
+    params = (
+        Param("w_per_kelvin", "W/K", 2000.0, 100.0, 20000.0, "k: allowed recuperation power per kelvin above T_0"),
+        Param("zero_temp_k", "K", 263.15, 233.15, 293.15, "T_0: cell temperature at which recuperation stops"),
+    )
+    needs = ("battery_temp",)
+
+    def regen_power_limit_w(self, p, st, ops):
+        if st.battery_temp_k is None:
+            return math.inf
+        return p["w_per_kelvin"] * ops.maximum(0.0, st.battery_temp_k - p["zero_temp_k"])
+
+
 CATALOG: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (
         Inertia, Rolling, Aero, Grade, MotorLosses, BatteryResistance, Regen, AuxLoad, Wind, ExtraMass,
-        ColdRoadLoad, RoadLoad, DriveEfficiency,
+        ColdRoadLoad, RoadLoad, DriveEfficiency, BatteryResistanceTemp, ColdRegenLimit,
     )
 }
 

@@ -72,6 +72,7 @@ class RideInputs:
     soc_measured: np.ndarray | None = None  # fraction, as the car reports it
     soc0: float | None = None  # initial SOC for eq. 7; default: first measured, else 0.8
     aux_known_w: np.ndarray | None = None  # logged auxiliary power (a known load, not diagnosed)
+    battery_temp_k: np.ndarray | None = None  # cell (pack) temperature, K; None: its effects are inactive
 
     def __len__(self) -> int:
         return int(self.t_s.size)
@@ -79,7 +80,8 @@ class RideInputs:
     def subset(self, mask: np.ndarray) -> RideInputs:
         """The samples where mask is true (arrays sliced, scalars kept)."""
         out = copy.copy(self)
-        for name in ("t_s", "speed", "accel", "slope", "heading", "ambient_temp_k", "soc_measured", "aux_known_w"):
+        for name in ("t_s", "speed", "accel", "slope", "heading", "ambient_temp_k", "soc_measured", "aux_known_w",
+                     "battery_temp_k"):
             val = getattr(self, name)
             if isinstance(val, np.ndarray):
                 setattr(out, name, val[mask])
@@ -186,6 +188,20 @@ class Model:
         r = sum(e.internal_resistance_ohm(self.values[n]) for n, e in self.effects.items())
         return Battery(self.profile, r)
 
+    def resistance_factor(self, st: RideState, ops: Any = NUMPY) -> Any:
+        """The factor on the battery's series resistance for the state (1.0 when no effect sets one, e.g. the cell
+        temperature of `battery_resistance_temp`): R_i(state) = `battery().r_i_ohm` × this, on any ops."""
+        factor = 1.0
+        for e, p in self._plan()[7]:
+            factor = factor * e.resistance_factor(p, st, ops)
+        return factor
+
+    def internal_resistance(self, st: RideState, ops: Any = NUMPY) -> Any:
+        """The pack's series resistance R_i (Ω) for the state: `battery().r_i_ohm` × `resistance_factor`; a float
+        when no effect depends on the state (then exactly the constant of before)."""
+        r = self.battery().r_i_ohm
+        return r if not self._plan()[7] else r * self.resistance_factor(st, ops)
+
     # physics ------------------------------------------------------------------------------------
     def _plan(self) -> tuple:
         """Effects grouped by hook, so a simulation step does not scan every effect for every hook."""
@@ -197,6 +213,7 @@ class Model:
                 over("extra_mass_kg"), over("air_speed_delta"), over("road_load_increase"),
                 [(n, e, p) for n, e, p in items if e.has_force], over("regen_force_limit_n"),
                 [(e, p) for _n, e, p in items if e.has_drive_loss], over("aux_power_w"),
+                over("resistance_factor"), over("regen_power_limit_w"),
             )
             self._plan_key = key
         return self._plan_cache
@@ -225,11 +242,13 @@ class Model:
 
     def point(self, st: RideState, crew_mass_kg: float, ops: Any = NUMPY) -> PointResult:
         """The physics of one instant (element-wise on arrays), written once for every ops."""
-        regens, losses, auxes = self._plan()[4:]
+        regens, losses, auxes, _factors, caps = self._plan()[4:9]
         mass, air_speed, moving, forces, wheel = self.mechanics(st, crew_mass_kg, ops)
         regen_limit = 0.0
         for e, p in regens:
             regen_limit = regen_limit + e.regen_force_limit_n(p, st, ops)
+        for e, p in caps:  # a power cap at the motor shaft (cold_regen_limit) is a force cap P/v at speed v
+            regen_limit = ops.minimum(regen_limit, e.regen_power_limit_w(p, st, ops) / ops.maximum(st.speed, 0.5))
         motor = ops.where(ops.gt(wheel, 0.0), wheel, ops.maximum(wheel, -regen_limit))
         friction = wheel - motor
         r = self.wheel_radius
@@ -256,7 +275,7 @@ class Model:
         rho = self.profile.vehicle["air_density_kg_m3"] if inputs.air_density is None else inputs.air_density
         return RideState(
             speed=inputs.speed, accel=inputs.accel, slope=inputs.slope, heading=inputs.heading,
-            ambient_temp_k=inputs.ambient_temp_k, air_density=rho, soc=soc,
+            ambient_temp_k=inputs.ambient_temp_k, air_density=rho, soc=soc, battery_temp_k=inputs.battery_temp_k,
         )
 
     def evaluate(self, inputs: RideInputs) -> Evaluation:
@@ -273,15 +292,19 @@ class Model:
             finite = meas[np.isfinite(meas)] if meas is not None else np.zeros(0)
             soc0 = float(finite[0]) if finite.size else 0.8
         soc = np.full(n, soc0)
+        r_i = None  # the battery's constant R_i, unless an effect makes it depend on the state
         for _ in range(2):
             gate = soc
             if inputs.soc_measured is not None:
                 gate = np.where(np.isfinite(inputs.soc_measured), inputs.soc_measured, soc)
-            pt = self.point(self.state(inputs, gate), inputs.crew_mass_kg, NUMPY)
+            st = self.state(inputs, gate)
+            pt = self.point(st, inputs.crew_mass_kg, NUMPY)
             terminal = np.broadcast_to(np.asarray(pt.terminal_power, dtype=float), (n,)).astype(float)
             if inputs.aux_known_w is not None:
                 terminal = terminal + np.nan_to_num(inputs.aux_known_w)
-            res = battery.solve(terminal, soc)
+            if self._plan()[7]:
+                r_i = np.broadcast_to(np.asarray(self.internal_resistance(st, NUMPY), dtype=float), (n,))
+            res = battery.solve(terminal, soc, r_i)
             soc = battery.soc_trajectory(inputs.t_s, res.ideal_power_w, soc0)
         pt.aux_power = np.broadcast_to(np.asarray(pt.aux_power, dtype=float), (n,)) + (
             0.0 if inputs.aux_known_w is None else np.nan_to_num(inputs.aux_known_w)

@@ -16,6 +16,9 @@ Derived signals, and why:
   grade cannot be judged.
 - heading (0 = north, clockwise): `heading_deg`, else the GNSS track's bearing; else unknown.
 - air density: from pressure and temperature when both are logged.
+- cell temperature: `battery_temp_c` (°C, the pack's; a project extension column, written by the TUM importer)
+  -> `battery_temp_k`; readings outside −40 … 80 °C are a sensor's garbage and count as missing. Absent, the
+  battery-temperature effects (battery_resistance_temp, cold_regen_limit) are inactive.
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ SPEED_WINDOW_S = 2.0
 SLOPE_WINDOW_M = 20.0
 MIN_DURATION_S = 60.0
 MIN_DISTANCE_M = 200.0
+BATTERY_TEMP_COLUMN = "battery_temp_c"  # °C, the pack's (cell) temperature
+BATTERY_TEMP_RANGE_C = (-40.0, 80.0)  # what a Li-ion pack's sensor can read; beyond it, garbage
 
 
 @dataclass
@@ -51,7 +56,7 @@ class PreparedRide:
     measured_power: np.ndarray  # V·I at the terminals, W, positive discharging
     weights: np.ndarray  # trapezoid weights (s) per sample
     distance: np.ndarray  # m along travel
-    available: set[str] = field(default_factory=set)  # slope, heading, ambient_temp, soc, aux_known
+    available: set[str] = field(default_factory=set)  # slope, heading, ambient_temp, soc, aux_known, battery_temp
     notes: list[str] = field(default_factory=list)
     slope_source: str = "none"
 
@@ -197,6 +202,14 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
     aux = col("aux_power_w")
     if aux is not None:
         available.add("aux_known")
+    battery_temp_k = None
+    if tel.has(BATTERY_TEMP_COLUMN):
+        raw = np.asarray(cols[BATTERY_TEMP_COLUMN], dtype=float)
+        raw = np.where((raw >= BATTERY_TEMP_RANGE_C[0]) & (raw <= BATTERY_TEMP_RANGE_C[1]), raw, np.nan)
+        if np.isfinite(raw).any():
+            idx = np.flatnonzero(np.isfinite(raw))
+            battery_temp_k = np.interp(np.arange(raw.size), idx, raw[idx]) + ZERO_C_K
+            available.add("battery_temp")
     duration = float(t[-1] - t[0])
     if duration < MIN_DURATION_S or span < MIN_DISTANCE_M:
         msg = (
@@ -217,6 +230,7 @@ def prepare_ride(tel: Telemetry, profile: Profile, strict_length: bool = False) 
         air_density=rho,
         soc_measured=soc,
         aux_known_w=aux,
+        battery_temp_k=battery_temp_k,
     )
     return PreparedRide(
         telemetry=tel,
