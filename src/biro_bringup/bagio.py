@@ -538,6 +538,13 @@ class RideRecorder:
                      f"({self.lost_disk_full} messages not recorded meanwhile)")
         return not self.disk_full
 
+    def set_flush_interval(self, seconds: float) -> None:
+        """A new chunk period; the open bag's metadata says it from its next flush (a crash loses at most
+        the last chunk, which is cut with the current period)."""
+        self.config.flush_interval_s = seconds
+        if self._writer is not None:
+            self._writer.set_custom_data(FLUSH_KEY, f"{seconds:g}")
+
     def _open(self, t_ns: int) -> None:
         self.config.output_dir.mkdir(parents=True, exist_ok=True, mode=DIR_MODE)
         self.enforce_retention()

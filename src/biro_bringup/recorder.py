@@ -73,24 +73,29 @@ class RecorderNode(Node):
             park_time_s=declare(self, "park_time_s", 120.0, "standing this long closes the ride's bag",
                                 min_value=0.0, max_value=86400.0, on_change=lambda v: self._set("park_time_s", v)),
             flush_interval_s=declare(self, "flush_interval_s", 1.0, "chunk/flush period: the most lost on a crash",
-                                     min_value=0.0, max_value=60.0),
+                                     min_value=0.0, max_value=60.0, on_change=self._set_flush_interval),
             preroll_s=declare(self, "preroll_s", 10.0, "parked data kept for the start of the next ride",
                               min_value=0.0, max_value=600.0, on_change=lambda v: self._set("preroll_s", v)),
             time_source=declare(self, "time_source", "header", "bag time: header (ride/bus time) or receive",
                                 choices=["header", "receive"]),
             min_free_mb=declare(self, "min_free_mb", 50.0, "below this free space, MB, the bag is closed and "
                                 "recording pauses", min_value=1.0, max_value=1e6,
-                                on_change=lambda v: self._set("min_free_mb", v)),
+                                on_change=lambda v: self._set("min_free_mb", v),
+                                check=lambda v: self._free_order(v, None)),
             resume_free_mb=declare(self, "resume_free_mb", 100.0, "recording resumes once this much is free, MB",
-                                   min_value=1.0, max_value=1e6, on_change=lambda v: self._set("resume_free_mb", v)),
+                                   min_value=1.0, max_value=1e6, on_change=lambda v: self._set("resume_free_mb", v),
+                                   check=lambda v: self._free_order(None, v)),
             retention_max_mb=declare(self, "retention_max_mb", 0.0, "> 0: keep the ride bags below this total, "
                                      "MB, deleting the oldest first (a car that never uploads); 0 = keep all",
-                                     min_value=0.0, max_value=1e9,
-                                     on_change=lambda v: self._set("retention_max_mb", v)),
+                                     min_value=0.0, max_value=1e9, on_change=self._set_retention),
             ride_prefix=f"{ns}{RIDE_PREFIX}",
         )
+        if cfg.min_free_mb > cfg.resume_free_mb:
+            raise ValueError(f"parameters 'min_free_mb' {cfg.min_free_mb:g} and 'resume_free_mb' "
+                             f"{cfg.resume_free_mb:g}: the first must not exceed the second")
         self.ns = ns
-        self.discover = declare(self, "discover_topics", True, "also record other topics that appear")
+        self.discover = declare(self, "discover_topics", True, "also record other topics that appear",
+                                on_change=lambda v: setattr(self, "discover", v))
         self.rec = RideRecorder(cfg, log=self.get_logger().info)
         depth = declare(self, "queue_depth", 5000, "subscription queue per topic (a stalled recorder loses "
                         "nothing until it is full)", min_value=10, max_value=100000)
@@ -116,7 +121,9 @@ class RecorderNode(Node):
         # Wall-clock timers even with use_sim_time: a 20x /clock would otherwise flush (fsync) and
         # query the graph 20x as often, stall the callbacks and overflow the subscription queues.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(max(cfg.flush_interval_s, 0.05), self._flush, clock=steady)
+        self._steady = steady
+        self.flush_timer = None
+        self._set_flush_interval(cfg.flush_interval_s)
         self.discover_timer = None
         self._discover_clock = steady
         declare(self, "discover_period_s", 5.0, "how often the ROS graph is checked for new topics",
@@ -127,6 +134,33 @@ class RecorderNode(Node):
 
     def _set(self, name: str, value: Any) -> None:
         setattr(self.rec.config, name, value)
+
+    def _free_order(self, min_mb: float | None, resume_mb: float | None) -> str | None:
+        """min_free_mb <= resume_free_mb, else a paused recorder would resume straight into a pause."""
+        cfg = getattr(getattr(self, "rec", None), "config", None)
+        if cfg is None:  # at start-up: the declared values are checked together below
+            return None
+        lo = cfg.min_free_mb if min_mb is None else min_mb
+        hi = cfg.resume_free_mb if resume_mb is None else resume_mb
+        return None if lo <= hi else f"min_free_mb {lo:g} must not exceed resume_free_mb {hi:g}"
+
+    def _set_flush_interval(self, seconds: float) -> None:
+        """The chunk period from now on: the flush timer is recreated and the open bag notes it (what a crash
+        can lose is the last chunk, so the current period)."""
+        rec = getattr(self, "rec", None)
+        if rec is not None:
+            rec.set_flush_interval(seconds)
+        if self.flush_timer is not None:
+            self.destroy_timer(self.flush_timer)
+        self.flush_timer = self.create_timer(max(seconds, 0.05), self._flush, clock=self._steady)
+
+    def _set_retention(self, limit_mb: float) -> None:
+        """A new size limit applies at once (the oldest closed bags deleted now), not at the next ride."""
+        self.rec.config.retention_max_mb = limit_mb
+        try:
+            self.rec.enforce_retention()
+        except OSError as exc:
+            self._error(f"retention failed ({exc})")
 
     def _set_discover_period(self, period_s: float) -> None:
         if self.discover_timer is not None:

@@ -29,6 +29,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from biro_core.errors import BiroInputError, printable
 from biro_core.model import Model
+from biro_core.predict.live import MAX_STATE_AGE_S
+from biro_core.predict.online import FilterNoise
 from biro_core.profile import load_profile
 from biro_core.rostime import split_s, stamp_to_s
 from biro_core.routefile import read_route
@@ -37,6 +39,15 @@ from biro_ros.noderunner import run_node
 from biro_ros.params import declare
 
 CLOCK_JUMP_S = 1.0  # a stamp this far behind the last one starts a new ride (a new replay)
+# tunable filter noise: parameter -> (FilterNoise field, min, max, description); the defaults are the core's
+NOISE_PARAMS = {
+    "filter_q_aux_w2_per_s": ("q_aux_w2_per_s", 0.0, 1e7, "process noise of the extra auxiliary power, W^2 per "
+                              "second (larger: a heater switched on is followed faster, the estimate is noisier)"),
+    "filter_q_road_per_s": ("q_road_per_s", 0.0, 1e-2, "process noise of the road-load factor, 1/s"),
+    "filter_q_speed_per_s": ("q_speed_per_s", 0.0, 1e-2, "process noise of the pace factor, 1/s"),
+    "filter_r_speed": ("r_speed", 1e-6, 100.0, "variance of one minute's measured pace against the plan "
+                       "(smaller: the pace state follows each minute more)"),
+}
 
 
 class PredictorNode(Node):
@@ -44,7 +55,8 @@ class PredictorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("predictor", **kwargs)
-        # read-only: they build the prediction at start; tunable: the periods
+        # read-only: they build the prediction at start; tunable: the periods, the state's age limit, the
+        # filter's noise (all read again at each sample or window)
         route_path = declare(self, "route", "", "route file (contract §8); '' = no route, no prediction")
         history = declare(self, "history", "", "past rides (files or folders of them) separated by ':'; "
                           "'' = none: a physics-only prediction")
@@ -57,6 +69,14 @@ class PredictorNode(Node):
         self.state_file = declare(self, "state_file", "", "where the filter's state is saved ('' = nowhere)")
         self.save_period = declare(self, "state_save_period_s", 5.0, "how often the state is saved, s",
                                    min_value=0.5, max_value=3600.0, on_change=lambda v: setattr(self, "save_period", v))
+        self.max_state_age = declare(self, "max_state_age_s", MAX_STATE_AGE_S, "a saved state older than this (bus "
+                                     "time at the first sample) is not restored, s", min_value=1.0, max_value=86400.0,
+                                     on_change=lambda v: setattr(self, "max_state_age", v))
+        # the filter's noise: one object every LiveFeed of this node reads at each window, so a change acts at once
+        self.noise = FilterNoise()
+        for name, (field, lo, hi, text) in NOISE_PARAMS.items():
+            setattr(self.noise, field, declare(self, name, getattr(self.noise, field), text, min_value=lo,
+                                               max_value=hi, on_change=lambda v, f=field: setattr(self.noise, f, v)))
         self.feed = None
         self.notes: list[str] = []
         self.skipped: list[str] = []
@@ -107,7 +127,7 @@ class PredictorNode(Node):
         plan = predictor.plan(route)
         self.n_history = len(rides)
         self.notes = list(plan.notes) + [f"route: {len(route.issues)} row(s) reported and skipped"] * bool(route.issues)
-        self.feed = LiveFeed(predictor, plan, fingerprint(route_path, name, paths))
+        self.feed = LiveFeed(predictor, plan, fingerprint(route_path, name, paths), noise=self.noise)
         b = plan.before
         self.get_logger().info(f"route {route.length_m:.0f} m, {len(rides)} history ride(s): before the ride "
                                f"{b.energy_j / 3600:.0f} Wh [{b.p05_j / 3600:.0f}, {b.p95_j / 3600:.0f}]")
@@ -123,11 +143,12 @@ class PredictorNode(Node):
         feed = self.feed
         if feed.prev is not None and t < feed.stamp_s - CLOCK_JUMP_S:  # a new ride on a new time line
             # the dynamics node keeps its counters across a clock jump: this ride counts from its first sample
-            self.feed = feed = LiveFeed(feed.predictor, feed.plan, feed.fingerprint, zero_at_first=True)
+            self.feed = feed = LiveFeed(feed.predictor, feed.plan, feed.fingerprint, zero_at_first=True,
+                                        noise=self.noise)
             self._last_pub = -math.inf
         if not self._restored:  # restore at the first sample: its bus time tells whether the state is ours
             self._restored = True
-            self.restore_msg = feed.restore(self.state_file, now_s=t)
+            self.restore_msg = feed.restore(self.state_file, now_s=t, max_age_s=self.max_state_age)
             self.get_logger().info(self.restore_msg)
         ok = feed.push(t, float(msg.measured_power_w) - float(msg.modeled_power_w),
                        road_power_w(list(msg.effect_names), list(msg.effect_power_w)), float(msg.distance_m),

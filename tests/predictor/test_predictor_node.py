@@ -157,7 +157,10 @@ def test_no_route_no_range_and_diagnostics_say_why(ros_context, spin_until):
     assert node.published == 0 and "no route" in diags[-1].status[0].message
     from biro_ros.params import tunable
 
-    assert sorted(tunable(node)) == ["period_s", "state_save_period_s"]  # route, history, profile: read-only
+    # route, history, profile, family, state_file build the prediction: read-only (tests/ros/test_parameters.py
+    # changes each tunable one on a running node)
+    assert not {"route", "history", "profile", "family", "state_file"} & set(tunable(node))
+    assert {"period_s", "state_save_period_s", "max_state_age_s", "filter_r_speed"} <= set(tunable(node))
 
 
 def test_a_missing_history_is_a_bad_parameter(ros_context, files):

@@ -25,7 +25,7 @@ import numpy as np
 
 from biro_core.errors import BiroInputError, printable
 from biro_core.predict.hybrid import RESIDUAL_WINDOW_S, Estimate, Plan, Predictor
-from biro_core.predict.online import SPEED_EVERY, OnlineRefiner, apply_window, learned_load_w
+from biro_core.predict.online import SPEED_EVERY, FilterNoise, OnlineRefiner, apply_window, learned_load_w
 
 ROAD_LOAD_EFFECTS = ("rolling", "aero", "road_load")  # their F·v is the road-load power (hybrid.ROAD_LOAD_FORCES)
 MAX_STATE_AGE_S = 600.0
@@ -45,12 +45,14 @@ class _Sample:
 class LiveFeed:
     """Push samples in time order (`push`); ask `estimate()` at any time."""
 
-    def __init__(self, predictor: Predictor, plan: Plan, fingerprint: str = "", zero_at_first: bool = False) -> None:
+    def __init__(self, predictor: Predictor, plan: Plan, fingerprint: str = "", zero_at_first: bool = False,
+                 noise: FilterNoise | None = None) -> None:
         """`zero_at_first`: count distance and energy from the first sample's (a new ride on counters that go
-        on, e.g. a second replay in the same graph); else they are taken as counted from the ride's start."""
+        on, e.g. a second replay in the same graph); else they are taken as counted from the ride's start.
+        `noise`: the filter's (shared, so a runtime change reaches the next window); None = the defaults."""
         self.predictor, self.plan = predictor, plan
         self.zero_at_first = zero_at_first
-        self.refiner = OnlineRefiner(predictor, plan)
+        self.refiner = OnlineRefiner(predictor, plan, noise)
         self.fingerprint = fingerprint
         self.origin: tuple[float, float, float] | None = None  # bus time, distance, energy at zero
         self.prev: _Sample | None = None

@@ -20,6 +20,7 @@ represent, which shrinks with the energy still to come.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -47,11 +48,24 @@ R_SPEED = 0.5**2  # one minute's pace against the plan: traffic lights make it n
 CHECKPOINTS = (0.10, 0.25, 0.50, 0.75, 0.90)
 
 
+@dataclass
+class FilterNoise:
+    """The filter's process noise (per second of ride) and the pace measurement's noise: the defaults are
+    the tuned constants above; the predictor node holds one it changes at runtime (its tunable parameters),
+    read at every window."""
+
+    q_aux_w2_per_s: float = Q_AUX_W2_PER_S
+    q_road_per_s: float = Q_ROAD_PER_S
+    q_speed_per_s: float = Q_SPEED_PER_S
+    r_speed: float = R_SPEED
+
+
 class OnlineRefiner:
     """Feed it measured windows (`update_power`, `update_speed`); ask it `estimate` at any time."""
 
-    def __init__(self, predictor: Predictor, plan: Plan) -> None:
+    def __init__(self, predictor: Predictor, plan: Plan, noise: FilterNoise | None = None) -> None:
         self.predictor, self.plan = predictor, plan
+        self.noise = noise if noise is not None else FilterNoise()
         kf = KalmanFilter(dim_x=3, dim_z=1)
         kf.x = np.zeros((3, 1))
         kf.P = np.diag([predictor.sigma_aux_w**2, SIGMA_ROAD**2, predictor.sigma_speed**2])
@@ -62,7 +76,8 @@ class OnlineRefiner:
 
     def _predict_step(self, dt: float) -> None:
         self.kf.F = np.diag([math.exp(-dt / AUX_TAU_S), 1.0, 1.0])
-        self.kf.Q = np.diag([Q_AUX_W2_PER_S, Q_ROAD_PER_S, Q_SPEED_PER_S]) * dt
+        n = self.noise
+        self.kf.Q = np.diag([n.q_aux_w2_per_s, n.q_road_per_s, n.q_speed_per_s]) * dt
         self.kf.predict()
 
     def update_power(self, residual_w: float, road_power_w: float, dt: float = RESIDUAL_WINDOW_S) -> None:
@@ -74,7 +89,8 @@ class OnlineRefiner:
 
     def update_speed(self, ratio: float) -> None:
         """One window: planned time / driven time for the distance covered in it (1 = as planned)."""
-        self.kf.update(np.array([[ratio - 1.0]]), R=np.array([[R_SPEED]]), H=np.array([[0.0, 0.0, 1.0]]))
+        self.kf.update(np.array([[ratio - 1.0]]), R=np.array([[self.noise.r_speed]]),
+                       H=np.array([[0.0, 0.0, 1.0]]))
 
     def _jacobian(self, d_now: float, t_now: float) -> np.ndarray:
         x = self.kf.x[:, 0]
@@ -190,5 +206,5 @@ def checkpoints(predictor: Predictor, plan: Plan, tel: Telemetry,
     return out, full.measured_energy_j
 
 
-__all__ = ["OnlineRefiner", "refine", "checkpoints", "feed_ride", "apply_window", "learned_load_w", "range_km",
-           "CHECKPOINTS"]
+__all__ = ["OnlineRefiner", "FilterNoise", "refine", "checkpoints", "feed_ride", "apply_window", "learned_load_w",
+           "range_km", "CHECKPOINTS"]
