@@ -50,7 +50,7 @@ EXCLUSIVE: dict[str, set[str]] = {
     "motor_losses": {"drive_efficiency", "drive_map"},
     "drive_map": {"motor_losses", "drive_efficiency"},
 }
-NOT_POWER = {"battery_resistance"}
+NOT_POWER = {"battery_resistance", "battery_resistance_temp"}  # they move the voltage, not V·I
 # alternative forms of an effect a profile chooses when it is calibrated (`biro fit`), never named as a missing
 # effect: with six parameters the loss map would out-fit the two-parameter motor_losses on every ride
 FORMS = {"drive_map"}
