@@ -3,8 +3,9 @@ route: its CPU at 1x (from /proc, the node process only), and in a replay at 10x
 and the p99 of its compute time (the Advice messages' solve_ms), each beside its aim.
 
 The feeder (this process) plays the sample ride's speed as /biro/motor at 50 Hz of bus time, a SOC on
-/biro/battery at 10 Hz and the bus time on /clock (the node on use_sim_time), as the CAN bridge does in a
-replay, at 1x and 10x real time.
+/biro/battery at 50 Hz (the CAN bridge's rate; `--battery-hz`) and the bus time on /clock (the node on
+use_sim_time), as the CAN bridge does in a replay, at 1x and 10x real time. The node's CPU is split by thread
+(the Python thread that runs the callbacks, the middleware's).
 
     .venv/bin/python bench/bench_mpc_node.py [--seconds-1x 40] [--seconds-10x 30] [--route bags/sample_route.csv]
 
@@ -36,6 +37,21 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds per thread of a process, keyed "name/tid" (where a process's CPU goes: the Python thread that
+    runs the callbacks, or the middleware's own threads)."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = stat.split("(", 1)[1].rsplit(")", 1)[0]
+        fields = stat.rsplit(")", 1)[1].split()
+        out[f"{name}/{task.name}"] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return out
+
+
 def line(what: str, value: float, unit: str, aim: float, note: str, higher_is_better: bool = False) -> None:
     ratio = value / aim if aim else float("nan")
     ok = value >= aim if higher_is_better else value <= aim
@@ -44,7 +60,7 @@ def line(what: str, value: float, unit: str, aim: float, note: str, higher_is_be
 
 
 def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np.ndarray, profile: str | None,
-        extra_params: list[str]) -> None:
+        extra_params: list[str], battery_hz: float = 50.0) -> None:
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -90,18 +106,20 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
         time.sleep(1.0)  # let it settle: the route is read, the advisor built
         if profile:
             fmt = ["--format", "raw"] if profile.endswith(".txt") else []  # collapsed stacks, for grep and sort
-            spy = subprocess.Popen(["py-spy", "record", "--pid", str(proc.pid), "--output", profile, *fmt,
+            spy_exe = str(Path(sys.executable).with_name("py-spy"))  # the venv's (pip install py-spy)
+            spy = subprocess.Popen([spy_exe, "record", "--pid", str(proc.pid), "--output", profile, *fmt,
                                     "--duration", str(int(seconds)), "--rate", "200", "--nonblocking"],
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         n = min(int(seconds * rate / 0.02), ride_t.size)
-        cpu0, wall0 = proc_cpu_s(proc.pid), time.perf_counter()
+        battery_every = max(1, int(round(50.0 / battery_hz)))
+        cpu0, wall0, threads0 = proc_cpu_s(proc.pid), time.perf_counter(), thread_cpu_s(proc.pid)
         for k in range(n):
             m = MotorState()
             m.header.stamp.sec, m.header.stamp.nanosec = split_s(float(ride_t[k]))
             m.vehicle_speed_mps = float(ride_v[k])
             motor.publish(m)
             clock.publish(Clock(clock=m.header.stamp))
-            if k % 5 == 0:
+            if k % battery_every == 0:
                 b = BatteryState()
                 b.header.stamp = m.header.stamp
                 b.percentage = 0.8
@@ -112,6 +130,8 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
         bus = float(ride_t[n - 1] - ride_t[0])
         time.sleep(1.0)  # the last advices
         cpu, wall = proc_cpu_s(proc.pid) - cpu0, time.perf_counter() - wall0
+        threads = thread_cpu_s(proc.pid)
+        by_thread = sorted(((v - threads0.get(k, 0.0), k) for k, v in threads.items()), reverse=True)
         in_run = [a for a in got if a.header.stamp.sec + 1e-9 * a.header.stamp.nanosec >= ride_t[0]]
         solved = [a for a in in_run if a.solve_ms > 0.0]  # the rest: the last plan shifted, the node behind the bus
         ms = np.array([a.solve_ms for a in solved]) if solved else np.zeros(1)
@@ -124,6 +144,9 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
         line(f"compute median at {rate:g}x", float(np.median(ms)), "ms", P99_AIM_MS, "the advice period")
         line(f"node process CPU at {rate:g}x", 100.0 * cpu / wall, "%", CPU_AIM_PCT if rate == 1.0 else 100.0,
              "of a core" + (", goal <= 10 %" if rate == 1.0 else ""))
+        main_tid = f"/{proc.pid}"
+        print("   by thread: " + ", ".join(f"{k.split('/')[0]}{' (callbacks)' if k.endswith(main_tid) else ''} "
+                                         f"{100.0 * c / wall:.1f} %" for c, k in by_thread if c > 0.0))
     finally:
         stop.set()
         spinner.join(timeout=2.0)
@@ -146,6 +169,7 @@ def main() -> int:
     ap.add_argument("--seconds-1x", type=float, default=40.0, help="wall (= bus) seconds at 1x")
     ap.add_argument("--seconds-10x", type=float, default=30.0, help="wall seconds at 10x")
     ap.add_argument("--profile", metavar="OUT.svg", help="py-spy flame graph of the node during the 1x run")
+    ap.add_argument("--battery-hz", type=float, default=50.0, help="rate of /biro/battery (the bridge's: 50 Hz)")
     ap.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="a node parameter")
     args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -160,8 +184,8 @@ def main() -> int:
     extra = [x for p in args.p for x in ("-p", p)]
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (timings are the machine's)")
     if args.seconds_10x > 0:
-        run(10.0, args.seconds_10x, Path(args.route), grid, v, None, extra)
-    run(1.0, args.seconds_1x, Path(args.route), grid, v, args.profile, extra)
+        run(10.0, args.seconds_10x, Path(args.route), grid, v, None, extra, args.battery_hz)
+    run(1.0, args.seconds_1x, Path(args.route), grid, v, args.profile, extra, args.battery_hz)
     return 0
 
 

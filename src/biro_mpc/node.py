@@ -15,12 +15,14 @@ than the CPU; the last plan shifted, flagged as a fallback, until it has caught 
 from __future__ import annotations
 
 import math
+import struct
 import sys
 from typing import Any
 
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
@@ -33,6 +35,26 @@ from biro_ros.noderunner import run_node
 from biro_ros.params import declare
 
 MAX_GAP_S = 1.0  # a longer gap in the motor stamps (a clock jump, a pause) is not integrated
+_STAMP = struct.Struct("<iII")  # header.stamp.sec, .nanosec, the frame_id's length (with its NUL)
+_F64 = struct.Struct("<d")
+MOTOR_SPEED_FIELD = 2  # vehicle_speed_mps: the third float64 after the header (MotorState.msg)
+
+
+def motor_stamp_speed(raw: bytes) -> tuple[float, float] | None:
+    """(bus time s, vehicle_speed_mps) read straight from a MotorState's CDR bytes, or None when the bytes are
+    not little-endian CDR of the expected size (the caller deserializes those in full).
+
+    Why: the node takes 50 motor frames per second of bus time (500 at 10x) and needs two numbers of each;
+    turning each into a Python message costs more CPU than all the rest of a frame's handling."""
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:  # encapsulation: CDR little-endian
+        return None
+    sec, nsec, n = _STAMP.unpack_from(raw, 4)
+    start = 16 + n
+    start += -(start - 4) % 8  # float64 alignment, counted from the end of the encapsulation header
+    end = start + 8 * (MOTOR_SPEED_FIELD + 1)
+    if n < 1 or end > len(raw) or start + 8 * 11 != len(raw):  # 11 float64 fields follow the header
+        return None
+    return sec + 1e-9 * nsec, _F64.unpack_from(raw, start + 8 * MOTOR_SPEED_FIELD)[0]
 
 
 class MpcNode(Node):
@@ -40,16 +62,27 @@ class MpcNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("mpc", **kwargs)
-        # read-only: they build the controller at start; tunable: the advice rate and the solve budget
+        # read-only: what the physics and the reference are built from (seconds of work: the route's reference
+        # within the car's reach); tunable (`ros2 param set`, validated, applied before the next advice): the
+        # controller itself (mode, horizon, band, cost weights: rebuilt on the same physics in milliseconds), the
+        # advice rate, the solve budget and the catch-up rule
         profile = declare(self, "profile", "biro", "vehicle profile: a bundled name or a YAML path")
         route = declare(self, "route", "", "route file (contract §8); '' = no route, no advice")
-        mode = declare(self, "mode", "eco", "eco: least energy within the band; track: follow the route's speed",
-                       choices=("eco", "track"))
-        horizon = declare(self, "horizon_s", 10.0, "prediction horizon, s (the cost grows with it)", min_value=0.4,
-                          max_value=60.0)
         dt = declare(self, "dt_s", 0.2, "control step of the plan, s", min_value=0.05, max_value=1.0)
+        mode = declare(self, "mode", "eco", "eco: least energy within the band; track: follow the route's speed",
+                       choices=("eco", "track"), on_change=lambda v: self._configure(mode=v))
+        horizon = declare(self, "horizon_s", 10.0, "prediction horizon, s (the cost grows with it; at least two "
+                          "control steps)", min_value=0.4, max_value=60.0,
+                          check=lambda v: None if v >= 2.0 * dt - 1e-9 else f"shorter than two control steps "
+                          f"({2.0 * dt:g} s)", on_change=lambda v: self._configure(horizon_s=v))
         band = declare(self, "band_kmh", 3.0, "eco: allowed deviation from the route's speed, km/h",
-                       min_value=0.1, max_value=30.0)
+                       min_value=0.1, max_value=30.0, on_change=lambda v: self._configure(band_kmh=v))
+        accel = declare(self, "accel_weight", 100.0, "eco cost weight of the acceleration, J per (m/s²)² and s "
+                        "(higher: gentler advice, less energy saved)", min_value=0.0, max_value=1e5,
+                        on_change=lambda v: self._configure(accel_weight=v))
+        smooth = declare(self, "force_change_weight", 0.02, "track cost weight of force changes, (m/s²)² against "
+                         "(m/s)² of speed error (higher: smoother pedal, looser tracking)", min_value=0.0,
+                         max_value=100.0, on_change=lambda v: self._configure(force_change_weight=v))
         self.rate = declare(self, "rate_hz", 5.0, "advice per second of bus time", min_value=0.5, max_value=50.0,
                             on_change=lambda v: setattr(self, "rate", v))
         budget = declare(self, "budget_ms", 100.0, "a solve longer than this is a failure (fallback)",
@@ -66,6 +99,7 @@ class MpcNode(Node):
                 model = Model(load_profile(profile))
                 self.advisor = Advisor(model, read_route(route), mode=mode, horizon_s=horizon, dt=dt,
                                        band_kmh=band, budget_s=budget / 1000.0)
+                self.advisor.configure(accel_weight=accel, force_change_weight=smooth)
                 self.no_route = ""
             except BiroInputError as exc:
                 raise ValueError(f"parameter 'route' or 'profile': {exc}") from exc
@@ -85,26 +119,61 @@ class MpcNode(Node):
         # deep queue: a 10x replay on a busy machine delivers bursts; a dropped frame is a lost advice instant
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         # relative names: under the graph's namespace (biro launch --namespace)
-        self.create_subscription(MotorState, "biro/motor", self.on_motor, qos)
-        self.create_subscription(BatteryState, "biro/battery", self.on_battery, qos)
+        # raw (serialized) messages: the stamp and speed of every motor frame are read from their bytes, a battery
+        # message (50 Hz, for a SOC that changes over minutes) is decoded only when an advice needs it
+        self.MotorState, self.BatteryState = MotorState, BatteryState
+        self._battery_raw: bytes | None = None
+        self.create_subscription(MotorState, "biro/motor", self.on_motor_raw, qos, raw=True)
+        self.create_subscription(BatteryState, "biro/battery", self.on_battery_raw, qos, raw=True)
         self.pub = self.create_publisher(Advice, "biro/advice", 10)
         self.diagnostics = diag.DiagnosticsPublisher(self, self.statuses)
+
+    def _configure(self, **change: Any) -> None:
+        """A tunable controller parameter changed (validated already): the advisor rebuilds before the next
+        advice (this runs in the executor's thread, between two motor frames)."""
+        if self.advisor is not None:
+            self.advisor.configure(**change)
 
     def _set_budget(self, budget_ms: float) -> None:
         if self.advisor is not None:
             self.advisor.budget_s = budget_ms / 1000.0
 
+    def on_battery_raw(self, raw: bytes) -> None:
+        self._battery_raw = raw
+
     def on_battery(self, msg: Any) -> None:
         if 0.0 <= msg.percentage <= 1.0:
             self.soc = float(msg.percentage)
 
+    def _take_battery(self) -> None:
+        """Decode the last battery message, if a new one came (a bad one is ignored: the SOC stays)."""
+        raw, self._battery_raw = self._battery_raw, None
+        if raw is not None:
+            try:
+                self.on_battery(deserialize_message(raw, self.BatteryState))
+            except Exception:  # noqa: BLE001 - bad input never crashes the node
+                pass
+
+    def on_motor_raw(self, raw: bytes) -> None:
+        got = motor_stamp_speed(raw)
+        if got is None:
+            try:
+                msg = deserialize_message(raw, self.MotorState)
+            except Exception:  # noqa: BLE001 - bad input never crashes the node
+                return
+            got = stamp_to_s(msg.header.stamp), float(msg.vehicle_speed_mps)
+        self.take_motor(*got)
+
     def on_motor(self, msg: Any) -> None:
-        speed = float(msg.vehicle_speed_mps)
-        if not math.isfinite(speed):
+        """A MotorState message object (in-process callers; the subscription takes the raw bytes)."""
+        self.take_motor(stamp_to_s(msg.header.stamp), float(msg.vehicle_speed_mps))
+
+    def take_motor(self, t: float, speed: float) -> None:
+        """One motor frame: its bus time and speed integrate the distance; an advice when one is due."""
+        if not (math.isfinite(speed) and math.isfinite(t)):
             return
         speed = max(speed, 0.0)
         self.frames += 1
-        t = stamp_to_s(msg.header.stamp)
         if self._last is not None:
             t_prev, v_prev = self._last
             if 0.0 < t - t_prev <= MAX_GAP_S:
@@ -113,9 +182,11 @@ class MpcNode(Node):
                 self._last_pub = -math.inf
                 self.lag.reset()
         self._last = (t, speed)
-        behind = self.lag.update(self.get_clock().now().nanoseconds * 1e-9, t)
         if self.advisor is not None and t >= self._last_pub + 1.0 / self.rate - 1e-6:
             self._last_pub = t
+            # the lag of the advice instants only: their least is the floor as well as all frames' would be
+            behind = self.lag.update(self.get_clock().now().nanoseconds * 1e-9, t)
+            self._take_battery()
             self.publish(t, speed, behind)
 
     def publish(self, t: float, speed: float, behind_s: float = 0.0) -> None:

@@ -92,24 +92,119 @@ def test_solves_over_budget_give_the_fallback_and_a_diagnostic(ros_context, spin
     assert status.level == bytes([1]) and "failed solves" in status.message and "budget" in status.message
 
 
-def test_rate_and_budget_are_tunable_the_route_is_not(ros_context, tmp_path, route_text):
+@pytest.fixture
+def tuned(ros_context, spin_until, tmp_path, route_text):
+    """A running mpc node on the test route and `set(name, value)`: `ros2 param set` through the SetParameters
+    service (rclpy's parameter client on a node of its own); `advise(speed, distance, t)` runs one advice
+    instant (the messages themselves, no DDS needed) and returns the Advice published."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
 
     from biro_mpc.node import MpcNode
-    from biro_ros.params import tunable
 
     route = tmp_path / "route.csv"
     route.write_text(route_text, encoding="utf-8")
-    node = MpcNode(context=ros_context, parameter_overrides=[Parameter("route", value=str(route))])
+    node = MpcNode(context=ros_context, parameter_overrides=[Parameter("route", value=str(route)),
+                                                             Parameter("budget_ms", value=5000.0)])
+    setter = Node("param_setter", context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(setter)
+    client = AsyncParameterClient(setter, node.get_fully_qualified_name())
+    spin_until(ex, client.services_are_ready, 10)
+    sent: list = []
+    node.pub.publish = sent.append
+
+    def set_param(name, value):
+        future = client.set_parameters([Parameter(name, value=value)])
+        spin_until(ex, future.done, 10)
+        return future.result().results[0]
+
+    def advise(speed, distance, t):
+        node.distance = distance
+        node.publish(t, speed)
+        return sent[-1]
+
     try:
-        assert sorted(tunable(node)) == ["budget_ms", "catch_up_periods", "rate_hz"]
-        assert node.set_parameters([Parameter("budget_ms", value=250.0)])[0].successful
-        assert node.advisor.budget_s == 0.25
-        assert not node.set_parameters([Parameter("rate_hz", value=500.0)])[0].successful  # outside its range
-        assert node.rate == 5.0
-        assert not node.set_parameters([Parameter("route", value="")])[0].successful  # read-only
+        yield node, set_param, advise, sent
     finally:
+        ex.shutdown()
+        setter.destroy_node()
         node.destroy_node()
+
+
+CRUISE_MPS = 8.33  # the test route's limit before its stop line at 300 m
+
+
+def test_tunable_and_read_only_parameters(tuned):
+    from biro_ros.params import tunable
+
+    node, set_param, _, _ = tuned
+    assert sorted(tunable(node)) == ["accel_weight", "band_kmh", "budget_ms", "catch_up_periods",
+                                     "force_change_weight", "horizon_s", "mode", "rate_hz"]
+    for name, value in (("route", ""), ("profile", "bmw_i3"), ("dt_s", 0.1)):  # read-only: refused, unchanged
+        assert not set_param(name, value).successful
+    assert node.advisor.dt == 0.2
+    assert not set_param("rate_hz", 500.0).successful and node.rate == 5.0  # outside its range
+    assert not set_param("mode", "sport").successful and node.advisor.mode == "eco"
+    assert not set_param("horizon_s", 0.3).successful and node.advisor.horizon_s == 10.0
+
+
+def test_band_kmh_narrows_the_advice_at_once(tuned):
+    node, set_param, advise, _ = tuned
+    wide = np.asarray(advise(7.0, 100.0, 10.0).horizon_speed_mps)
+    assert set_param("band_kmh", 1.0).successful
+    narrow = np.asarray(advise(7.0, 100.0, 10.2).horizon_speed_mps)
+    # from 7 m/s, below both bands: once regained (the last half of the 10 s horizon), the plan keeps the band
+    # it was given; with ±3 km/h the eco plan rides its lower part, which ±1 km/h forbids
+    assert np.all(np.abs(narrow[25:] - CRUISE_MPS) <= 1.0 / 3.6 + 1e-6)
+    assert np.all(np.abs(wide[25:] - CRUISE_MPS) <= 3.0 / 3.6 + 1e-6)
+    assert np.max(np.abs(wide[25:] - CRUISE_MPS)) > 1.0 / 3.6 + 0.05
+
+
+def test_mode_horizon_and_weights_rebuild_the_controller(tuned):
+    node, set_param, advise, _ = tuned
+    eco = advise(7.0, 100.0, 10.0)
+    assert eco.mode == "eco" and len(eco.horizon_speed_mps) == 51  # 10 s at 0.2 s
+    assert set_param("horizon_s", 4.0).successful
+    short = advise(7.0, 100.0, 10.2)
+    assert len(short.horizon_speed_mps) == 21 and not short.fallback
+
+    # the acceleration weight: a much higher one makes the plan within the band far smoother (Σ a², what it prices)
+    assert set_param("horizon_s", 10.0).successful
+    soft = np.diff(advise(7.8, 100.0, 10.4).horizon_speed_mps) / 0.2
+    assert set_param("accel_weight", 20000.0).successful
+    gentle = np.diff(advise(7.8, 100.0, 10.6).horizon_speed_mps) / 0.2
+    assert np.sum(gentle**2) < 0.5 * np.sum(soft**2)
+
+    # track: follows the route's speed (the eco plan from 7 m/s stays in the band's lower part)
+    assert set_param("mode", "track").successful
+    track = advise(8.0, 100.0, 10.8)
+    assert track.mode == "track"
+    assert np.max(np.abs(np.asarray(track.horizon_speed_mps[25:]) - CRUISE_MPS)) < 0.05
+    # its force-change weight: a heavy one smooths the pedal, so the plan closes a speed gap more slowly
+    quick = np.asarray(advise(6.0, 100.0, 11.0).horizon_speed_mps)
+    assert set_param("force_change_weight", 50.0).successful
+    slow = np.asarray(advise(6.0, 100.0, 11.2).horizon_speed_mps)
+    assert np.abs(slow[20] - CRUISE_MPS) > np.abs(quick[20] - CRUISE_MPS) + 0.1
+
+
+def test_rate_budget_and_catch_up_take_effect(tuned):
+    node, set_param, _, sent = tuned
+    assert set_param("rate_hz", 2.0).successful
+    for k in range(1, 251):  # 5 s of 50 Hz motor frames at 6 m/s
+        node.take_motor(0.02 * k, 6.0)
+    assert len(sent) in (10, 11)  # 2 per second of bus time, not 5
+    assert set_param("budget_ms", 1.0).successful  # no eco solve is that fast: every advice falls back
+    node.publish(6.0, 6.0)
+    assert sent[-1].fallback and node.advisor.stats.failures == 1
+    assert set_param("budget_ms", 5000.0).successful
+    assert set_param("catch_up_periods", 0.0).successful  # 0: always solve, even far behind the bus
+    skipped = node.advisor.stats.skipped
+    node.publish(6.2, 6.0, behind_s=30.0)
+    assert not sent[-1].fallback and node.advisor.stats.skipped == skipped
 
 
 def test_behind_the_bus_it_advises_from_the_shifted_plan_without_a_solve(ros_context, tmp_path, route_text):

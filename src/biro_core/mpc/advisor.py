@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from biro_core.mpc.eco import EcoMpc, EcoSettings
 from biro_core.mpc.physics import Conditions, MpcPhysics
 from biro_core.mpc.plan import Plan, SolveFailure
 from biro_core.mpc.reference import KMH, Reference, reachable
-from biro_core.mpc.tracking import TrackingMpc
+from biro_core.mpc.tracking import TrackingMpc, TrackingWeights
 from biro_core.route import Route
 from biro_core.routefile import RouteFile
 
@@ -138,15 +138,59 @@ class Advisor:
         self.phys = MpcPhysics(model, Conditions.for_model(model, crew_mass_kg, 15.0 if temp is None else temp))
         self.cycle = route_cycle(route, self.phys.limits.top_speed_mps)
         self.ref = reachable(Reference(self.cycle, band_mps=band_kmh * KMH), self.phys)
-        soc = route.soc_pct / 100.0 if route.soc_pct is not None else 0.8
-        eco = EcoSettings(bisections=ADVICE_BISECTIONS)
-        self.ctl = (EcoMpc(self.phys, self.ref, horizon_s, dt, soc=soc, settings=eco) if mode == "eco"
-                    else TrackingMpc(self.phys, self.ref, horizon_s, dt))
-        self.mode, self.dt, self.budget_s = mode, dt, budget_s
+        self.mode, self.dt, self.budget_s, self.horizon_s = mode, dt, budget_s, horizon_s
+        self.eco = EcoSettings(bisections=ADVICE_BISECTIONS)
+        self.track = TrackingWeights()
+        self._soc0 = route.soc_pct / 100.0 if route.soc_pct is not None else 0.8
+        self.ctl = self._controller()
         self.stats = AdvisorStats()
         self._plan: Plan | None = None
         self._plan_t = 0.0
         self._force = 0.0
+
+    def _controller(self) -> EcoMpc | TrackingMpc:
+        if self.mode == "eco":
+            return EcoMpc(self.phys, self.ref, self.horizon_s, self.dt, soc=self._soc0, settings=self.eco)
+        return TrackingMpc(self.phys, self.ref, self.horizon_s, self.dt, weights=self.track)
+
+    def configure(self, *, mode: str | None = None, horizon_s: float | None = None, band_kmh: float | None = None,
+                  accel_weight: float | None = None, force_change_weight: float | None = None) -> None:
+        """Change the controller of a running advisor (the node's tunable parameters), between two advices.
+
+        The band only moves the eco bounds (the reference within the car's reach does not depend on it); a
+        mode, horizon or weight builds the controller anew on the same physics and reference (a few ms; the
+        eco multiplier's warm start starts over). The last plan stays, for the fallback."""
+        if band_kmh is not None:
+            if not (math.isfinite(band_kmh) and band_kmh > 0.0):
+                raise ValueError(f"band_kmh must be > 0, not {band_kmh!r}")
+            self.ref.band_mps = band_kmh * KMH  # the controllers read it at each solve
+        rebuild = False
+        if mode is not None and mode != self.mode:
+            if mode not in ("eco", "track"):
+                raise ValueError(f"mode must be eco or track, not {mode!r}")
+            self.mode, rebuild = mode, True
+        if horizon_s is not None and horizon_s != self.horizon_s:
+            if not (math.isfinite(horizon_s) and horizon_s >= 2.0 * self.dt):
+                raise ValueError(f"horizon_s must be at least two control steps ({2.0 * self.dt} s), not {horizon_s!r}")
+            self.horizon_s, rebuild = float(horizon_s), True
+        if accel_weight is not None and accel_weight != self.eco.accel_weight:
+            if not (math.isfinite(accel_weight) and accel_weight >= 0.0):
+                raise ValueError(f"accel_weight must be >= 0, not {accel_weight!r}")
+            self.eco = replace(self.eco, accel_weight=float(accel_weight))
+            rebuild = True
+        if force_change_weight is not None and force_change_weight != self.track.force_change:
+            if not (math.isfinite(force_change_weight) and force_change_weight >= 0.0):
+                raise ValueError(f"force_change_weight must be >= 0, not {force_change_weight!r}")
+            self.track = replace(self.track, force_change=float(force_change_weight))
+            rebuild = True
+        if rebuild:
+            soc = getattr(self.ctl, "soc", self._soc0)
+            self._soc0 = soc
+            self.ctl = self._controller()
+
+    @property
+    def band_kmh(self) -> float:
+        return self.ref.band_mps / KMH
 
     def reference_time(self, distance_m: float) -> float:
         """The last instant the reference trace was at `distance_m`: where it stood (the start, a stop

@@ -73,22 +73,23 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
     avail = phys.drive_force_np(nodes[:-1])[:, :, None]
     bad = (force > avail + 1e-6) | (force < -lim.max_brake_force_n)
     cost = np.where(bad, np.inf, (power + cfg.accel_weight * accel**2) * dt)
-    step = 0.5 * dt * (vc + vn)
-    step = np.broadcast_to(step, cost.shape)
-
+    # the distance term λ·dt·(v[k] + v[k+1])/2 is separable: its v[k+1] half adds to the value of the next node,
+    # its v[k] half to the value of this one (the same for every choice, so it leaves the argmin alone). So no
+    # K×G×G table per multiplier: u[k] = value[k] − λ·half[k] carries both halves, one G-vector op per step
+    half2 = dt * nodes  # (K+1, G): twice each node's share of a step's distance
+    costs = list(cost)  # one view per step, made once for all the multipliers
     rows = np.arange(cfg.grid)
 
     def path(lam: float) -> tuple[np.ndarray, float]:
-        # the stage costs for this multiplier in one array operation, then one small argmin per step (the
-        # per-step Python work is what a solve costs: the node advises 5 times a second)
-        q_all = cost - lam * step
-        value = np.zeros(cfg.grid)
+        # one small argmin per step: the per-step Python work is what a solve costs (5 advices a second)
+        lam_half2 = lam * half2
+        value = -0.5 * lam_half2[k_n]
         choice = np.empty((k_n, cfg.grid), dtype=np.intp)
         for k in range(k_n - 1, -1, -1):
-            q = q_all[k] + value
+            q = costs[k] + value
             c = q.argmin(axis=1)
             choice[k] = c
-            value = q[rows, c]
+            value = q[rows, c] - lam_half2[k]
         if not np.isfinite(value[0]):
             raise SolveFailure("eco plan: no feasible speeds within the band and the car's limits")
         idx = np.empty(k_n + 1, dtype=np.intp)
@@ -98,25 +99,36 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
         speeds = nodes[np.arange(k_n + 1), idx]
         return speeds, float(np.sum(0.5 * dt * (speeds[1:] + speeds[:-1])))
 
-    lo_l, hi_l = cfg.lam_range
-    if lam0 is not None:  # warm start: a bracket around the last step's multiplier, widened if it misses
-        lo_l, hi_l = max(lo_l, lam0 - LAM_BRACKET), min(hi_l, lam0 + LAM_BRACKET)
-        if path(lo_l)[1] > distance_m:
-            lo_l, hi_l = cfg.lam_range[0], lo_l
-        elif path(hi_l)[1] < distance_m:
-            lo_l, hi_l = hi_l, cfg.lam_range[1]
-    best = None
-    for _ in range(cfg.bisections):
-        lam = 0.5 * (lo_l + hi_l)
-        speeds, dist = path(lam)
-        if best is None or abs(dist - distance_m) < abs(best[1] - distance_m):
-            best = (speeds, dist, lam)
-        if abs(dist - distance_m) <= DIST_TOL_M:
-            break
-        if dist < distance_m:
-            lo_l = lam
-        else:
-            hi_l = lam
+    def bisect(lo_l: float, hi_l: float) -> tuple[tuple[np.ndarray, float, float], bool, bool]:
+        """Halve [lo_l, hi_l] towards the distance; the best plan seen, and whether it ever went down / up
+        (a side never taken leaves that end of the bracket unproven)."""
+        best, down, up = None, False, False
+        for _ in range(cfg.bisections):
+            lam = 0.5 * (lo_l + hi_l)
+            speeds, dist = path(lam)
+            if best is None or abs(dist - distance_m) < abs(best[1] - distance_m):
+                best = (speeds, dist, lam)
+            if abs(dist - distance_m) <= DIST_TOL_M:
+                break
+            if dist < distance_m:
+                lo_l, up = lam, True
+            else:
+                hi_l, down = lam, True
+        return best, down, up
+
+    if lam0 is None:
+        best = bisect(*cfg.lam_range)[0]
+        return best[0], best[2]
+    # warm start: a bracket around the last step's multiplier. Its ends are checked only when the halving never
+    # turned from them (the distance is monotone in λ: a midpoint short of it proves the lower end short too),
+    # and a bracket that misses is widened to the full range on that side, as before
+    lo_l, hi_l = max(cfg.lam_range[0], lam0 - LAM_BRACKET), min(cfg.lam_range[1], lam0 + LAM_BRACKET)
+    best, down, up = bisect(lo_l, hi_l)
+    if abs(best[1] - distance_m) > DIST_TOL_M:
+        if not up and path(lo_l)[1] > distance_m:
+            best = bisect(cfg.lam_range[0], lo_l)[0]
+        elif not down and path(hi_l)[1] < distance_m:
+            best = bisect(hi_l, cfg.lam_range[1])[0]
     return best[0], best[2]
 
 
