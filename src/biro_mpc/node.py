@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import struct
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,7 @@ from rclpy.serialization import deserialize_message
 
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
-from biro_core.mpc.advisor import Advisor, BusLag
+from biro_core.mpc.advisor import Advisor, BusLag, ReplayRate
 from biro_core.profile import load_profile
 from biro_core.rostime import split_s, stamp_to_s
 from biro_core.routefile import read_route
@@ -91,7 +92,12 @@ class MpcNode(Node):
                                 "(a replay faster than the CPU): advise from the last plan shifted, without a solve, "
                                 "until caught up; 0 = always solve", min_value=0.0, max_value=100.0,
                                 on_change=lambda v: setattr(self, "catch_up", v))
+        self.catch_up_wall = declare(self, "catch_up_wall_s", 0.25, "and behind by more than this many seconds of "
+                                     "wall time (bus time over the replay's rate): a 10x replay tolerates a slow "
+                                     "solve of 0.25 s, not of 40 ms (2 periods of 0.2 s over 10)", min_value=0.0,
+                                     max_value=10.0, on_change=lambda v: setattr(self, "catch_up_wall", v))
         self.lag = BusLag()
+        self.replay = ReplayRate()
         self.advisor: Advisor | None = None
         self.no_route = "no route: no advice (biro launch --route ROUTE.csv)"
         if route:
@@ -185,13 +191,18 @@ class MpcNode(Node):
         if self.advisor is not None and t >= self._last_pub + 1.0 / self.rate - 1e-6:
             self._last_pub = t
             # the lag of the advice instants only: their least is the floor as well as all frames' would be
-            behind = self.lag.update(self.get_clock().now().nanoseconds * 1e-9, t)
+            clock = self.get_clock().now().nanoseconds * 1e-9
+            behind = self.lag.update(clock, t)
+            rate = self.replay.update(time.monotonic(), clock)
             self._take_battery()
-            self.publish(t, speed, behind)
+            self.publish(t, speed, behind, behind / rate)
 
-    def publish(self, t: float, speed: float, behind_s: float = 0.0) -> None:
+    def publish(self, t: float, speed: float, behind_s: float = 0.0, behind_wall_s: float | None = None) -> None:
+        """Advise for bus time t; behind_s: how far the node runs behind the bus (bus time), behind_wall_s the same
+        in wall time (None: as behind_s, i.e. 1x)."""
         a = None
-        if self.catch_up > 0 and behind_s > self.catch_up / self.rate:
+        wall = behind_s if behind_wall_s is None else behind_wall_s
+        if self.catch_up > 0 and behind_s > self.catch_up / self.rate and wall > self.catch_up_wall:
             a = self.advisor.shifted(self.distance, t, f"{behind_s:.1f} s behind the bus: the last plan shifted")
         if a is None:
             a = self.advisor.advise(speed, self.distance, self.soc, now_s=t)

@@ -142,7 +142,7 @@ def test_tunable_and_read_only_parameters(tuned):
     from biro_ros.params import tunable
 
     node, set_param, _, _ = tuned
-    assert sorted(tunable(node)) == ["accel_weight", "band_kmh", "budget_ms", "catch_up_periods",
+    assert sorted(tunable(node)) == ["accel_weight", "band_kmh", "budget_ms", "catch_up_periods", "catch_up_wall_s",
                                      "force_change_weight", "horizon_s", "mode", "rate_hz"]
     for name, value in (("route", ""), ("profile", "bmw_i3"), ("dt_s", 0.1)):  # read-only: refused, unchanged
         assert not set_param(name, value).successful
@@ -205,6 +205,25 @@ def test_rate_budget_and_catch_up_take_effect(tuned):
     skipped = node.advisor.stats.skipped
     node.publish(6.2, 6.0, behind_s=30.0)
     assert not sent[-1].fallback and node.advisor.stats.skipped == skipped
+    # 3 s of bus time behind (6 periods at 2 Hz) but 0.1 s of wall time (a 30x replay): under catch_up_wall_s
+    # (0.25) it solves, over a lowered one it advises from the shifted plan
+    assert set_param("catch_up_periods", 2.0).successful
+    node.publish(6.4, 6.0, behind_s=3.0, behind_wall_s=0.1)
+    assert not sent[-1].fallback and node.advisor.stats.skipped == skipped
+    assert set_param("catch_up_wall_s", 0.05).successful
+    node.publish(6.6, 6.0, behind_s=3.0, behind_wall_s=0.1)
+    assert sent[-1].fallback and node.advisor.stats.skipped == skipped + 1
+
+
+def test_replay_rate_reads_bus_time_against_the_steady_clock():
+    from biro_core.mpc.advisor import ReplayRate
+
+    rr = ReplayRate()
+    assert rr.update(100.0, 0.0) == 1.0  # no clock yet
+    rates = [rr.update(100.0 + 0.02 * k, 5000.0 + 0.2 * k) for k in range(200)]  # bus time 10x the steady clock
+    assert rates[-1] == pytest.approx(10.0)
+    assert rr.update(104.5, 10.0) == pytest.approx(10.0)  # a new time line: measured again from there
+    assert rr.update(106.0, 11.5) == pytest.approx(1.0)  # then 1x
 
 
 def test_behind_the_bus_it_advises_from_the_shifted_plan_without_a_solve(ros_context, tmp_path, route_text):

@@ -119,6 +119,28 @@ class BusLag:
         self.floor, self.last_t = math.inf, math.nan
 
 
+class ReplayRate:
+    """How fast bus time runs against the steady clock: 1 on the car, 10 in a 10x replay. From the receiving
+    clock (the replay's /clock, which stays current while the motor frames queue) at the advice instants, over at
+    least WINDOW_S of steady time, so a lag measured in bus time can be read as a lag in wall time."""
+
+    WINDOW_S = 1.0
+
+    def __init__(self) -> None:
+        self.rate = 1.0
+        self._ref: tuple[float, float] | None = None
+
+    def update(self, steady_s: float, clock_s: float) -> float:
+        if clock_s <= 0.0 or not (math.isfinite(clock_s) and math.isfinite(steady_s)):
+            return self.rate
+        if self._ref is None or clock_s < self._ref[1] or steady_s < self._ref[0]:  # the start, a new time line
+            self._ref = (steady_s, clock_s)
+        elif steady_s - self._ref[0] >= self.WINDOW_S:
+            self.rate = max((clock_s - self._ref[1]) / (steady_s - self._ref[0]), 1e-3)
+            self._ref = (steady_s, clock_s)
+        return self.rate
+
+
 @dataclass
 class AdvisorStats:
     steps: int = 0
@@ -251,10 +273,8 @@ class Advisor:
         tk = t0 + self.dt * np.arange(n + 1)
         ref_v = self.ref.speed(tk)
         ref_v[0] = plan.speed[0]
-
-        def energy(v: np.ndarray) -> float:
-            slope = self.ref.slope(distance_m + self.dt * np.cumsum(np.concatenate([[0.0], v[:-2]])))
-            p = self.phys.cell_power_np(v[:-1], np.diff(v) / self.dt, slope, 0.8)
-            return float(np.sum(p) * self.dt)
-
-        return (energy(ref_v) - energy(plan.speed)) / 3600.0
+        v = np.vstack([ref_v, plan.speed])  # both priced in one call of the model (it costs per call, not per point)
+        d = distance_m + self.dt * np.cumsum(np.hstack([np.zeros((2, 1)), v[:, :-2]]), axis=1)
+        p = self.phys.cell_power_np(v[:, :-1], np.diff(v, axis=1) / self.dt, self.ref.slope(d), 0.8)
+        ref_j, plan_j = np.sum(p, axis=1) * self.dt
+        return float(ref_j - plan_j) / 3600.0

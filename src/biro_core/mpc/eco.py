@@ -146,6 +146,9 @@ class EcoMpc:
         self._lam: float | None = None
         self._v_tab = np.linspace(0.0, physics.limits.top_speed_mps, 126)
         self._push_tab = physics.drive_force_np(self._v_tab)
+        self._v_list = self._v_tab.tolist()
+        self._accel_key: tuple[float, float] | None = None
+        self._accel: list[float] = []
 
     def solve(self, v0: float, d0: float, t0: float, bias_n: float, f_prev: float) -> Plan:
         dt, ref = self.dt, self.ref
@@ -177,10 +180,23 @@ class EcoMpc:
         """Speeds at full drive from v0 over the horizon (the model's force and resistance at the steepest
         slope in sight, ACCEL_MARGIN of it): how fast the plan may regain a band it is below."""
         m, dt = self.phys.eff_mass, self.dt
-        accel = ACCEL_MARGIN * (self._push_tab - bias_n - self.phys.resist_np(self._v_tab, slope)) / m
+        key = (bias_n, slope)
+        if self._accel_key != key:  # the steepest slope in sight changes only where the route's grade does
+            accel = ACCEL_MARGIN * (self._push_tab - bias_n - self.phys.resist_np(self._v_tab, slope)) / m
+            self._accel_key, self._accel = key, accel.tolist()
+        # the Euler steps in plain floats, np.interp's formula on the uniform table: 50 numpy calls cost more
+        acc, xs = self._accel, self._v_list
+        step, last, top = xs[1] - xs[0], len(xs) - 1, xs[-1]
         v, out = v0, np.empty(self.n)
         for k in range(self.n):
-            v = min(v + dt * max(float(np.interp(v, self._v_tab, accel)), 0.0), self._v_tab[-1])
+            j = min(max(int(v / step), 0), last - 1)
+            if v >= top:
+                a = acc[last]
+            elif v <= 0.0:
+                a = acc[0]
+            else:
+                a = (acc[j + 1] - acc[j]) / (xs[j + 1] - xs[j]) * (v - xs[j]) + acc[j]
+            v = min(v + dt * max(a, 0.0), top)
             out[k] = v
         return out
 
