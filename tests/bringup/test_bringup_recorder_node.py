@@ -124,14 +124,14 @@ def test_recorder_process_survives_kill_9(tmp_path: Path) -> None:
                                "-p", "rate_hz:=50.0"], env=env)
     try:
         deadline = time.monotonic() + 40
-        count = 0
+        count = batt_count = 0
         while count < 100 and time.monotonic() < deadline:
             time.sleep(0.3)
             for meta in out.glob("*/metadata.yaml"):
                 try:
                     info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
-                    count = sum(t["message_count"] for t in info["topics_with_message_count"]
-                                if t["topic_metadata"]["name"] == "/biro/motor")
+                    n = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+                    count, batt_count = n.get("/biro/motor", 0), n.get("/biro/battery", 0)
                 except (OSError, TypeError, KeyError, yaml.YAMLError):
                     pass
         assert count >= 100, "recorder did not record 100 motor messages in time"
@@ -150,7 +150,9 @@ def test_recorder_process_survives_kill_9(tmp_path: Path) -> None:
     with AnyReader(bags, default_typestore=typestore()) as r:
         motor = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages() if c.topic == "/biro/motor"]
         batt = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages() if c.topic == "/biro/battery"]
-    assert len(motor) >= count and len(batt) >= count - 5
+    # what the bag said it held before the kill survives, per topic (the two streams are taken from their
+    # own queues: on a loaded machine the battery one may trail the motor one by more than a few messages)
+    assert len(motor) >= count and len(batt) >= batt_count > 0
     assert all(b.voltage == 48.0 and b.current == -20.0 for b in batt)
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in motor]
     assert stamps == sorted(stamps)
