@@ -181,13 +181,17 @@ class RecorderNode(Node):
         self.last_rx.setdefault(topic, time.monotonic())
 
     def _on_raw(self, topic: str, msgtype: str, data: bytes) -> None:
-        t_ns = self.get_clock().now().nanoseconds
         self.last_rx[topic] = time.monotonic()
         speed = None
         try:
             header = cdr_header_stamp_ns(data, msgtype)
         except struct.error:
             header = None
+        cfg = self.rec.config
+        if header and cfg.time_source == "header" and topic.startswith(cfg.ride_prefix):
+            t_ns = header  # its bag time is its stamp: the node's (sim-time) clock, ~4 % of the CPU, is not read
+        else:
+            t_ns = self.get_clock().now().nanoseconds
         if topic == self.speed_topic:
             try:
                 speed = float(self.store.deserialize_cdr(data, msgtype).vehicle_speed_mps)
