@@ -149,8 +149,19 @@ def _children(pid: int) -> dict[int, str]:
     return out
 
 
-def _node_pid(launcher: int, node: str) -> int | None:
-    for pid, cmd in _children(launcher).items():
+def _node_pid(launcher: int, node: str, output: list[str] | None = None) -> int | None:
+    """The pid of the node's process: the launcher's last "started/restarted NODE (pid P" line when
+    it is still its child (a warm standby runs the same command line, so the command alone would
+    not tell them apart), else the child running the node's module."""
+    children = _children(launcher)
+    for line in reversed(list(output or [])):
+        m = re.search(rf"\] (?:re)?started {node} \(pid (\d+)", line)
+        if m:
+            pid = int(m.group(1))
+            if pid in children:
+                return pid
+            break
+    for pid, cmd in children.items():
         if f" -m {MODULES[node]} " in f" {cmd} ":
             return pid
     return None
@@ -244,7 +255,7 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                 bag_seen.setdefault(b.name, time.monotonic())
             if pending and math.isfinite(obs.ride_t) and obs.ride_t - ride0 >= pending[0].at_s:
                 f = pending.pop(0)
-                pids = {n: _node_pid(proc.pid, n) for n in f.nodes}
+                pids = {n: _node_pid(proc.pid, n, lines) for n in f.nodes}
                 for n, pid in pids.items():
                     if pid is None:
                         raise RuntimeError(f"{n} is not running at {f.at_s} s (launcher children: "

@@ -48,7 +48,7 @@ import yaml
 
 from biro_bringup import lifecycle
 from biro_core.errors import BiroInputError, printable, read_utf8
-from biro_ros.noderunner import block_stop_signals
+from biro_ros.noderunner import PRELOAD_ENV, STANDBY_ENV, block_stop_signals
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 DEFAULT_GRAPH = CONFIG_DIR / "graph.yaml"
@@ -94,10 +94,13 @@ class GraphConfig:
     discovery_range: str = "LOCALHOST"
     static_peers: list[str] = field(default_factory=list)
     domain_id: int | None = None
+    heartbeat_period_s: float = 0.1  # reliable writers' heartbeat (Fast DDS profile of the children); 0 = DDS default
     max_restarts: int = 3
     window_s: float = 60.0
     backoff_s: float = 0.5
     backoff_max_s: float = 2.0
+    standby: bool = True  # keep a warm standby process per restartable node (biro_ros.noderunner)
+    standby_delay_s: float = 5.0  # a node's standby is prepared this long after it started
     drain_s: float = 1.0
     sigint_timeout_s: float = 5.0
     sigterm_timeout_s: float = 3.0
@@ -131,6 +134,13 @@ def _num(section: dict, key: str, default: float, where: str, lo: float = 0.0) -
     if isinstance(value, bool) or not isinstance(value, int | float) or value < lo:
         raise BiroInputError(f"{where}: '{key}' must be a number >= {lo}, got {value!r}")
     return float(value)
+
+
+def _flag(section: dict, key: str, default: bool, where: str) -> bool:
+    value = section.get(key, default)
+    if not isinstance(value, bool):
+        raise BiroInputError(f"{where}: '{key}' must be true or false, got {value!r}")
+    return value
 
 
 def check_namespace(text: str | None, where: str) -> str:
@@ -177,6 +187,7 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
     peers = ros.get("static_peers") or []
     if not isinstance(peers, list):
         raise BiroInputError(f"{path}: ros.static_peers must be a list of hosts")
+    heartbeat = _num(ros, "heartbeat_period_s", 0.1, f"{path}: ros")
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, list) or not nodes_raw:
         raise BiroInputError(f"{path}: 'nodes' must be a non-empty list")
@@ -229,10 +240,12 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
                               role=role, ready=ready, run_state=run_state, lifecycle=lifecycle_node))
     return GraphConfig(
         nodes=nodes, discovery_range=rng, static_peers=[str(p) for p in peers], domain_id=domain,
-        max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
+        heartbeat_period_s=heartbeat, max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
         window_s=_num(restart, "window_s", 60.0, f"{path}: restart"),
         backoff_s=_num(restart, "backoff_s", 0.5, f"{path}: restart"),
         backoff_max_s=_num(restart, "backoff_max_s", 2.0, f"{path}: restart"),
+        standby=_flag(restart, "standby", True, f"{path}: restart"),
+        standby_delay_s=_num(restart, "standby_delay_s", 5.0, f"{path}: restart"),
         drain_s=_num(shutdown, "drain_s", 1.0, f"{path}: shutdown"),
         sigint_timeout_s=_num(shutdown, "sigint_timeout_s", 5.0, f"{path}: shutdown"),
         sigterm_timeout_s=_num(shutdown, "sigterm_timeout_s", 3.0, f"{path}: shutdown"),
@@ -382,9 +395,48 @@ def plan(
     return out
 
 
-def child_environment(config: GraphConfig, log_dir: Path, base: dict[str, str] | None = None) -> dict[str, str]:
+# Why the launcher gives its nodes a Fast DDS profile (issue 13): a reliable, volatile reader
+# matched to a writer that is already publishing delivers nothing until a HEARTBEAT / ACKNACK / GAP
+# exchange with that writer has told it which older samples to skip; the data received meanwhile
+# is held back. Fast DDS sends periodic heartbeats every 3 s by default, and after a kill -9 (the
+# dead reader still matched until its 20 s lease ends) that exchange failed again and again: a
+# restarted dynamics node got no /biro/motor for 4-14 s, 2 restarts in 12 for over 20 s (UDP only
+# as well as with shared memory), then the held samples in one burst. With the writers'
+# heartbeat at 0.1 s, 12 restarts in 12 received within 3.2 s (docs/reliability.md). The cost is
+# one small heartbeat per writer and reader every 0.1 s while samples are unacknowledged.
+FASTDDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"  # Fast DDS 2.x (Jazzy); 3.x reads FASTDDS_DEFAULT_PROFILES_FILE
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by biro launch (biro_bringup/launcher.py): every node's reliable writers send a heartbeat
+     every {period:g} s (Fast DDS default 3 s), so a reader that joins or rejoins gets data at once -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="biro_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>{sec}</sec><nanosec>{nanosec}</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+
+
+def write_dds_profile(config: GraphConfig, folder: Path) -> Path | None:
+    """The Fast DDS profile of the nodes (None when `ros.heartbeat_period_s` is 0: DDS defaults)."""
+    period = config.heartbeat_period_s
+    if not period > 0:
+        return None
+    sec = int(period)
+    path = Path(folder) / "fastdds_profile.xml"
+    path.write_text(FASTDDS_PROFILE.format(period=period, sec=sec, nanosec=int(round((period - sec) * 1e9))),
+                    encoding="utf-8")
+    return path
+
+
+def child_environment(config: GraphConfig, log_dir: Path, base: dict[str, str] | None = None,
+                      dds_profile: Path | None = None) -> dict[str, str]:
     """Environment of every node: DDS range from the graph YAML (LOCALHOST unless widened there),
-    domain id, log folder, unbuffered output."""
+    domain id, log folder, unbuffered output, and the launcher's Fast DDS profile (`dds_profile`)
+    unless the environment already names one (the car's own configuration wins)."""
     env = dict(os.environ if base is None else base)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = config.discovery_range
     if config.static_peers:
@@ -396,6 +448,8 @@ def child_environment(config: GraphConfig, log_dir: Path, base: dict[str, str] |
     env.setdefault("ROS_DOMAIN_ID", "0")
     env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
+    if dds_profile is not None and not env.get(FASTDDS_PROFILE_ENV) and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        env[FASTDDS_PROFILE_ENV] = str(dds_profile)
     return env
 
 
@@ -417,16 +471,23 @@ class Child:
     next_start: float | None = None  # pending restart time
     state: str = "starting"  # running | restarting | exited | failed | done
     last_code: int | None = None
+    standby: subprocess.Popen | None = None  # a warm standby of this node (imports done, not in the graph)
+    standby_due: float | None = None  # when to prepare the next standby (monotonic)
 
 
 class Supervisor:
     """Starts the planned nodes, restarts required ones that die, stops all on request."""
 
     def __init__(self, config: GraphConfig, specs: Sequence[NodeSpec], env: dict[str, str],
-                 out: Callable[[str], None] | None = None, diagnostics: Any = None) -> None:
+                 out: Callable[[str], None] | None = None, diagnostics: Any = None,
+                 work_dir: Path | None = None) -> None:
         self.config = config
         self.children = [Child(s) for s in specs]
         self.env = env
+        # where the nodes leave their module lists for their standbys (None: no standbys)
+        self.preload_dir = Path(work_dir) / "preload" if work_dir is not None and config.standby else None
+        if self.preload_dir is not None:
+            self.preload_dir.mkdir(parents=True, exist_ok=True)
         self.out = out or (lambda text: print(text, flush=True))
         self.diag = diagnostics
         self.stop_requested = False
@@ -439,11 +500,62 @@ class Supervisor:
         if self.diag is not None:
             self.diag.event(text, level, self.children)
 
+    def _env(self, c: Child, **extra: str) -> dict[str, str]:
+        env = dict(self.env)
+        if self.preload_dir is not None:
+            env[PRELOAD_ENV] = str(self.preload_dir / f"{c.spec.namespace.replace('/', '_')}_{c.spec.name}.modules")
+        env.update(extra)
+        return env
+
     def _spawn(self, c: Child) -> None:
-        c.proc = subprocess.Popen(c.spec.command(), env=self.env, start_new_session=True,
+        c.proc = subprocess.Popen(c.spec.command(), env=self._env(c), start_new_session=True,
                                   preexec_fn=_set_pdeathsig, stdin=subprocess.DEVNULL)
+        self._started(c)
+
+    def _started(self, c: Child) -> None:
         c.state = "running"
         c.next_start = None
+        if self.preload_dir is not None and self._restartable(c) and c.standby is None:
+            c.standby_due = time.monotonic() + self.config.standby_delay_s
+
+    def _restartable(self, c: Child) -> bool:
+        """Every node but a replay source (restarted, it would replay the ride again from its start)."""
+        return not (c.spec.role in ("can_source", "bag_source") and self._replaying(c))
+
+    def _spawn_standby(self, c: Child) -> None:
+        """A warm standby: the node's process with its imports done, waiting on stdin (noderunner)."""
+        try:
+            c.standby = subprocess.Popen(c.spec.command(), env=self._env(c, **{STANDBY_ENV: "1"}),
+                                         start_new_session=True, preexec_fn=_set_pdeathsig, stdin=subprocess.PIPE)
+        except OSError as exc:
+            self.out(f"[biro launch] no warm standby for {c.spec.name}: {exc}")
+            c.standby = None
+        c.standby_due = None
+        if c.standby is not None:
+            self.out(f"[biro launch] warm standby for {c.spec.name} prepared (pid {c.standby.pid})")
+
+    def _take_standby(self, c: Child) -> bool:
+        """Make the standby the node (True), if there is a live one."""
+        sb, c.standby = c.standby, None
+        if sb is None or sb.poll() is not None:
+            return False
+        try:
+            sb.stdin.write(b"go\n")
+            sb.stdin.close()
+        except OSError:  # it died just now
+            return False
+        c.proc = sb
+        self._started(c)
+        return True
+
+    @staticmethod
+    def _drop_standby(c: Child) -> None:
+        sb, c.standby = c.standby, None
+        if sb is not None and sb.poll() is None:
+            try:
+                sb.stdin.close()  # end of file: it exits 0 without joining the graph
+            except OSError:
+                pass
 
     def start(self) -> None:
         """Start every node; replay sources last, once the others are in the ROS graph (bounded
@@ -504,9 +616,12 @@ class Supervisor:
         now = time.monotonic() if now is None else now
         for c in self.children:
             if c.state == "restarting" and c.next_start is not None and now >= c.next_start:
-                self._spawn(c)
-                self.report(f"restarted {c.spec.name} (pid {c.proc.pid}), restart {len(c.restarts)}/"
-                            f"{self.config.max_restarts}", 1, c)
+                self._restart(c)
+            if c.standby is not None and c.standby.poll() is not None:  # a standby that died by itself
+                c.standby = None
+                c.standby_due = now + self.config.standby_delay_s
+            if c.state == "running" and c.standby is None and c.standby_due is not None and now >= c.standby_due:
+                self._spawn_standby(c)
             if c.state != "running" or c.proc is None:
                 continue
             code = c.proc.poll()
@@ -524,32 +639,55 @@ class Supervisor:
                 self.exit_code = 1
                 self.report(f"{c.spec.name} {why} during the replay; not restarted: stopping the graph", 2, c)
                 return False
-            if not c.spec.required:
-                c.state = "exited"
-                self.report(f"{c.spec.name} {why}; not required, not restarted", 1, c)
-                continue
             if code == 2:  # run_node's "bad configuration": restarting cannot help
-                c.state = "failed"
-                self.exit_code = 1
-                self.report(f"{c.spec.name} exited with code 2 (bad configuration, see its message above); "
-                            "not restarted: stopping the graph", 2, c)
-                return False
+                if not self._give_up(c, f"{c.spec.name} exited with code 2 (bad configuration, see its message "
+                                     "above); not restarted"):
+                    return False
+                continue
             c.restarts = [t for t in c.restarts if now - t < self.config.window_s]
             if len(c.restarts) >= self.config.max_restarts:
-                c.state = "failed"
-                self.exit_code = 1
-                self.report(f"{c.spec.name} {why}; restarted {len(c.restarts)} times within "
-                            f"{self.config.window_s:g} s, giving up: stopping the graph", 2, c)
-                return False
-            delay = min(self.config.backoff_s * 2 ** len(c.restarts), self.config.backoff_max_s)
+                if not self._give_up(c, f"{c.spec.name} {why}; restarted {len(c.restarts)} times within "
+                                     f"{self.config.window_s:g} s, giving up"):
+                    return False
+                continue
+            # The first death in the window is restarted at once (a kill, an OOM: most likely a one-off);
+            # then the back-off doubles (a crash loop still ends, by the limit above).
+            delay = 0.0 if not c.restarts else min(self.config.backoff_s * 2 ** (len(c.restarts) - 1),
+                                                   self.config.backoff_max_s)
             c.restarts.append(now)
             c.state = "restarting"
             c.next_start = now + delay
+            how = ", warm standby" if c.standby is not None and c.standby.poll() is None else ""
             self.report(f"{c.spec.name} {why}; restarting in {delay:g} s "
-                        f"(restart {len(c.restarts)}/{self.config.max_restarts})", 2, c)
+                        f"(restart {len(c.restarts)}/{self.config.max_restarts}{how})", 2, c)
+            if delay == 0.0:
+                self._restart(c)
         if self.diag is not None and now - self._last_diag >= 1.0:
             self._last_diag = now
             self.diag.periodic(self.children)
+        return True
+
+    def _restart(self, c: Child) -> None:
+        """Start the node again: hand over to its warm standby if it has a live one, else a new process."""
+        if self._take_standby(c):
+            how = "warm standby"
+        else:
+            self._spawn(c)
+            how = "new process"
+        self.report(f"restarted {c.spec.name} (pid {c.proc.pid}, {how}), restart {len(c.restarts)}/"
+                    f"{self.config.max_restarts}", 1, c)
+
+    def _give_up(self, c: Child, text: str) -> bool:
+        """A node that cannot be restarted (bad configuration, crash loop): a required one stops the
+        graph (False), one that is not required is left stopped and the graph goes on (True)."""
+        c.state = "failed"
+        self._drop_standby(c)
+        c.standby_due = None
+        if c.spec.required:
+            self.exit_code = 1
+            self.report(f"{text}: stopping the graph", 2, c)
+            return False
+        self.report(f"{text}; not required: the graph goes on without it", 2, c)
         return True
 
     def _replaying(self, c: Child) -> bool:
@@ -573,7 +711,13 @@ class Supervisor:
         return self.exit_code
 
     def shutdown(self) -> None:
-        """SIGINT to all, then SIGTERM, then SIGKILL, each after its timeout; reap everything."""
+        """SIGINT to all, then SIGTERM, then SIGKILL, each after its timeout; reap everything.
+        Standbys are told to go (end of their stdin: they exit 0 without joining the graph)."""
+        standbys = [c.standby for c in self.children if c.standby is not None]
+        for c in self.children:
+            self._drop_standby(c)
+            c.standby_due = None
+        _reap_standbys(standbys)
         alive = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
         for c in self.children:
             if c.state == "restarting":
@@ -605,6 +749,21 @@ class Supervisor:
                 if c.state == "running":
                     c.state = "exited"
         self.report("all nodes stopped")
+
+
+def _reap_standbys(procs: Sequence[subprocess.Popen], timeout_s: float = 3.0) -> None:
+    """Wait for standbys told to go; SIGKILL what is still there after `timeout_s` (a standby has no
+    state to save and is not in the graph)."""
+    deadline = time.monotonic() + timeout_s
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(timeout=5.0)
 
 
 def _describe_exit(code: int) -> str:
@@ -678,7 +837,7 @@ class LaunchDiagnostics:
         sts = []
         for c in children:
             lvl = levels.get(c.state, 1)
-            if c.state == "exited" and not c.spec.required:
+            if c.state in ("exited", "failed") and not c.spec.required:
                 lvl = 1
             sts.append(status(f"{self._prefix}biro_launch: {c.spec.name}", lvl, c.state, {
                 "module": c.spec.module, "pid": c.proc.pid if c.proc else "", "required": c.spec.required,
@@ -783,8 +942,9 @@ def launch(
         log_dir = Path(os.environ["ROS_LOG_DIR"]) if os.environ.get("ROS_LOG_DIR") else (
             Path(record) / "log" if record else workdir / "log")
         log_dir.mkdir(parents=True, exist_ok=True)
-        env = child_environment(config, log_dir)
-        # The launcher's own rclpy (for /diagnostics) uses the same network settings as the nodes.
+        env = child_environment(config, log_dir, dds_profile=write_dds_profile(config, workdir))
+        # The launcher's own rclpy (for /diagnostics) uses the same network settings as the nodes (not
+        # the profile: Fast DDS reads it once per process, and the file goes with the temporary folder).
         for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
             os.environ[key] = env[key]
         if config.static_peers:
@@ -794,7 +954,7 @@ def launch(
                 diag = LaunchDiagnostics(specs[0].namespace, replay=replay is not None)
             except Exception as exc:  # rclpy missing or broken: supervise anyway
                 print(f"[biro launch] no /diagnostics from the launcher: {exc}", file=sys.stderr)
-        sup = Supervisor(config, specs, env, out=out, diagnostics=diag)
+        sup = Supervisor(config, specs, env, out=out, diagnostics=diag, work_dir=workdir)
         mode = "live" if replay is None else f"replaying {replay} at {rate:g}x"
         if specs[0].namespace:
             mode += f", namespace /{specs[0].namespace}"

@@ -24,6 +24,15 @@ blocked (`block_stop_signals` as preexec_fn; the mask survives exec): a signal t
 stays pending, and `run_node` unblocks them only once its own handler is installed, so the
 pending signal is then taken as a clean stop (exit 0, before or after the node is built).
 
+Warm standby (issue 13: a killed node back within 3 s). Most of a node's start-up is Python imports
+(rclpy, numpy, scipy, its own modules: ~2 s of CPU for the dynamics and elevation nodes, 5-15 s of
+wall time on a loaded 2-core machine), not its ROS set-up. A process started with BIRO_STANDBY=1
+therefore stops before `rclpy.init`: it imports what a node of its kind had loaded once built (the
+list a running node writes to BIRO_PRELOAD_FILE), then waits for one line on stdin. "go" makes it
+the node (rclpy.init, the node, spinning: ~0.1 s of CPU); end of file or SIGINT/SIGTERM ends it
+(exit 0) without it ever joining the ROS graph. The launcher keeps one per node and hands over to
+it when the node dies.
+
 A node ends the process itself (e.g. the CAN bridge at the end of a replayed log) by setting
 `node.finished = True` and optionally `node.exit_code`; `node.close()`, when defined, runs before
 the node is destroyed (the recorder closes its bag there).
@@ -31,7 +40,11 @@ the node is destroyed (the recorder closes its bag there).
 
 from __future__ import annotations
 
+import importlib
 import inspect
+import math
+import os
+import select
 import signal
 import sys
 import threading
@@ -42,6 +55,9 @@ from typing import Any
 
 MAX_CONSECUTIVE_ERRORS = 50
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STANDBY_ENV = "BIRO_STANDBY"  # "1": a warm standby, waits for "go" on stdin before it builds the node
+PRELOAD_ENV = "BIRO_PRELOAD_FILE"  # the modules a node of this kind has loaded (written by it, read by its standby)
+PRELOAD_LATE_S = 10.0  # the list is written again after this long (modules imported at the first samples)
 
 
 def block_stop_signals() -> None:
@@ -84,6 +100,10 @@ def run_node(
         # A signal that came while the process was starting (blocked by the spawner) lands now,
         # in _on_signal: a clean stop, not a KeyboardInterrupt.
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    if own_context and os.environ.get(STANDBY_ENV) == "1":
+        if not wait_as_standby(stop):
+            return 0  # not needed (the launcher closed the pipe) or stopped: never joined the graph
+        os.environ.pop(STANDBY_ENV, None)
     rclpy.init(args=argv, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
@@ -99,8 +119,15 @@ def run_node(
             return 2
         executor = make_executor(ctx)
         executor.add_node(node)
+        preload_file = os.environ.get(PRELOAD_ENV) if own_context else None
+        if preload_file:
+            write_preload_list(preload_file)
+        late_list_at = time.monotonic() + PRELOAD_LATE_S if preload_file else math.inf
         errors = 0
         while not stop.is_set() and not getattr(node, "finished", False) and ctx.ok():
+            if time.monotonic() >= late_list_at:
+                late_list_at = math.inf
+                write_preload_list(preload_file)
             try:
                 executor.spin_once(timeout_sec=spin_timeout_s)
                 errors = 0
@@ -133,6 +160,63 @@ def run_node(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
+
+
+def wait_as_standby(stop: threading.Event, poll_s: float = 0.25) -> bool:
+    """A warm standby's wait: preload the modules listed in $BIRO_PRELOAD_FILE (again whenever the
+    list changes), until stdin says "go" (True) or ends, or a stop signal comes (False)."""
+    path = os.environ.get(PRELOAD_ENV, "")
+    seen_mtime = None
+    fd = sys.stdin.fileno()
+    while not stop.is_set():
+        try:
+            mtime = os.stat(path).st_mtime_ns if path else None
+        except OSError:
+            mtime = None
+        if mtime is not None and mtime != seen_mtime:
+            seen_mtime = mtime
+            preload(path, stop)
+        try:
+            ready, _, _ = select.select([fd], [], [], poll_s)
+        except (OSError, ValueError):  # no usable stdin: nobody can wake this standby
+            return False
+        if ready:
+            return os.read(fd, 64).startswith(b"go")
+    return False
+
+
+def preload(path: str, stop: threading.Event | None = None) -> int:
+    """Import every module named in the file that is not loaded yet (one that fails is skipped:
+    it fails again, with its real error, when the node imports it); returns how many were imported."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            names = f.read().split()
+    except OSError:
+        return 0
+    done = 0
+    for name in names:
+        if stop is not None and stop.is_set():
+            break
+        if name in sys.modules or name.startswith("__"):
+            continue
+        try:
+            importlib.import_module(name)
+            done += 1
+        except Exception:  # noqa: BLE001 - a module that cannot be preloaded is simply not preloaded
+            continue
+    return done
+
+
+def write_preload_list(path: str) -> None:
+    """The modules this process has loaded, for its kind's next standby (atomic: a standby never
+    reads half a list). A failure to write only costs the next standby its head start."""
+    try:
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write("\n".join(n for n in list(sys.modules) if not n.startswith("__")) + "\n")
+        os.replace(tmp, path)
+    except OSError:
+        pass
 
 
 def make_executor(context: Any) -> Any:

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -51,6 +52,15 @@ def _alive(pid: int) -> bool:
 def _launch(args: list[str]) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
+
+
+def _launch_reading(args: list[str]) -> tuple[subprocess.Popen, list[str], threading.Thread]:
+    """The launcher with its output collected line by line while it runs (for readiness waits)."""
+    p = _launch(args)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(p.stdout.readline, "")), daemon=True)
+    reader.start()
+    return p, lines, reader
 
 
 def _wait_for(pred, timeout: float, what: str) -> None:
@@ -194,6 +204,56 @@ def test_params_override_widens_discovery_on_purpose(tmp_path: Path) -> None:
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # only the YAML widens it
 
 
+def test_nodes_get_a_dds_profile_with_a_short_heartbeat_unless_one_is_configured(tmp_path: Path) -> None:
+    """A rejoining reliable reader waits for heartbeat rounds (issue 13): the nodes' writers send one
+    every ros.heartbeat_period_s; the car's own Fast DDS profile, when the environment names one, wins."""
+    import xml.etree.ElementTree as ET
+
+    from biro_bringup.launcher import FASTDDS_PROFILE_ENV, child_environment, write_dds_profile
+
+    cfg = load_graph()
+    assert cfg.heartbeat_period_s == 0.1
+    profile = write_dds_profile(cfg, tmp_path)
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    writer = ET.parse(profile).getroot().find("f:profiles/f:data_writer", ns)
+    assert writer.get("is_default_profile") == "true"
+    period = writer.find("f:times/f:heartbeatPeriod", ns)
+    assert (int(period.find("f:sec", ns).text), int(period.find("f:nanosec", ns).text)) == (0, 100_000_000)
+    assert child_environment(cfg, tmp_path, base={}, dds_profile=profile)[FASTDDS_PROFILE_ENV] == str(profile)
+    own = {FASTDDS_PROFILE_ENV: "/etc/biro/fastdds.xml"}
+    env = child_environment(cfg, tmp_path, base=own, dds_profile=profile)
+    assert env[FASTDDS_PROFILE_ENV] == own[FASTDDS_PROFILE_ENV]
+    slow = load_graph(_graph(tmp_path, [_talker("a", tmp_path)], ros={"heartbeat_period_s": 1.5}))
+    text = write_dds_profile(slow, tmp_path).read_text()
+    assert "<sec>1</sec><nanosec>500000000</nanosec>" in text
+    assert write_dds_profile(load_graph(_graph(tmp_path, [_talker("a", tmp_path)], ros={"heartbeat_period_s": 0})),
+                             tmp_path / "none") is None
+    with pytest.raises(BiroInputError, match="heartbeat_period_s"):
+        load_graph(_graph(tmp_path, [_talker("a", tmp_path)], ros={"heartbeat_period_s": -1}))
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_the_dds_profile_loads_in_a_node_without_errors(tmp_path: Path) -> None:
+    """Fast DDS parses the launcher's profile (a bad one is only an XMLPARSER error line in the output)."""
+    from biro_bringup.launcher import FASTDDS_PROFILE_ENV, write_dds_profile
+
+    profile = write_dds_profile(load_graph(), tmp_path)
+    code = ("import rclpy; from std_msgs.msg import Int64; rclpy.init(); n = rclpy.create_node('profile_check'); "
+            "from rclpy.qos import QoSProfile, ReliabilityPolicy; "
+            "n.create_publisher(Int64, '/test/profile', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)); "
+            "n.destroy_node(); rclpy.shutdown(); print('ok')")
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<dds><profiles><data_writer profile_name='x' is_default_profile='true'><times>"
+                   "<heartbeatPeriod><sec>zero</sec></heartbeatPeriod></times></data_writer></profiles></dds>")
+    runs = {}
+    for name, path in (("ours", profile), ("bad", bad)):
+        runs[name] = subprocess.run([sys.executable, "-c", code], env={**os.environ, FASTDDS_PROFILE_ENV: str(path)},
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=40)
+    assert runs["ours"].returncode == 0 and runs["ours"].stdout.strip() == "ok", runs["ours"].stdout
+    assert "XMLPARSER" in runs["bad"].stdout and "ok" in runs["bad"].stdout, runs["bad"].stdout  # the check can fail
+
+
 @pytest.mark.ros
 @pytest.mark.timeout(60)
 def test_an_open_dds_configuration_is_reported_as_an_error(tmp_path: Path) -> None:
@@ -278,7 +338,8 @@ def test_required_node_that_dies_is_restarted_up_to_the_limit(tmp_path: Path) ->
     out, _ = p.communicate(timeout=45)
     assert p.returncode == 1, out
     assert len(_pids(marker, "crasher")) == 3, out  # first start + 2 restarts
-    assert "restarting in 0.2 s (restart 1/2)" in out and "restarting in 0.4 s (restart 2/2)" in out, out
+    # the first restart at once, then the back-off
+    assert "restarting in 0 s (restart 1/2)" in out and "restarting in 0.2 s (restart 2/2)" in out, out
     assert "giving up" in out
     assert all(not _alive(pid) for pid in _pids(marker, "steady") + _pids(marker, "crasher"))
     assert time.monotonic() - t0 < 40
@@ -286,28 +347,69 @@ def test_required_node_that_dies_is_restarted_up_to_the_limit(tmp_path: Path) ->
 
 @pytest.mark.ros
 @pytest.mark.timeout(60)
-def test_killed_node_restarts_and_graph_keeps_running(tmp_path: Path) -> None:
+def test_a_killed_node_is_handed_over_to_its_warm_standby(tmp_path: Path) -> None:
+    """Each node gets a standby (its process with the imports done, not a node yet: no marker); a
+    kill -9 makes the standby the node at once, a required node or not, and a new standby follows."""
+    import re
+
     marker = tmp_path / "m"
-    g = _graph(tmp_path, [_talker("victim", marker), _talker("optional", marker, required=False)])
-    p = _launch(["--graph", str(g)])
+    g = _graph(tmp_path, [_talker("victim", marker), _talker("optional", marker, required=False)],
+               restart={"max_restarts": 2, "window_s": 60, "backoff_s": 0.2, "backoff_max_s": 1.0,
+                        "standby_delay_s": 0.5})
+    p, lines, reader = _launch_reading(["--graph", str(g)])
+
+    def standby(name: str, k: int = 0) -> int | None:
+        pids = [int(m.group(1)) for ln in list(lines) if (m := re.search(rf"warm standby for {name} prepared "
+                                                                          r"\(pid (\d+)\)", ln))]
+        return pids[k] if len(pids) > k else None
+
     try:
-        _wait_for(lambda: _pids(marker, "victim") and _pids(marker, "optional"), 20, "both nodes")
-        first = _pids(marker, "victim")[0]
+        _wait_for(lambda: _pids(marker, "victim") and _pids(marker, "optional") and standby("victim")
+                  and standby("optional"), 30, "both nodes and their standbys")
+        first, sb = _pids(marker, "victim")[0], standby("victim")
+        assert sb not in _pids(marker, "victim") and _alive(sb)  # a standby does not build the node
         os.kill(first, signal.SIGKILL)
         _wait_for(lambda: len(_pids(marker, "victim")) == 2, 20, "the restarted node")
+        assert set(_pids(marker, "victim")) == {first, sb}  # the standby became the node
         os.kill(_pids(marker, "optional")[0], signal.SIGKILL)
-        time.sleep(1.0)
-        assert p.poll() is None  # an optional node's death does not stop the graph
+        _wait_for(lambda: len(_pids(marker, "optional")) == 2, 20, "the restarted optional node")
+        _wait_for(lambda: standby("victim", 1), 20, "the next standby")
+        assert p.poll() is None
         p.send_signal(signal.SIGINT)
-        out, _ = p.communicate(timeout=20)
+        p.wait(timeout=20)
     finally:
         if p.poll() is None:
             p.kill()
+        reader.join(timeout=10)
+    out = "".join(lines)
     assert p.returncode == 0, out
-    assert "victim was killed by SIGKILL; restarting" in out
-    assert "optional was killed by SIGKILL; not required, not restarted" in out
-    assert len(_pids(marker, "optional")) == 1
-    assert not any(_alive(pid) for pid in _pids(marker, "victim"))
+    assert "victim was killed by SIGKILL; restarting in 0 s (restart 1/2, warm standby)" in out, out
+    assert f"restarted victim (pid {sb}, warm standby)" in out, out
+    assert "optional was killed by SIGKILL; restarting in 0 s" in out, out
+    standbys = [int(x) for x in re.findall(r"warm standby for \w+ prepared \(pid (\d+)\)", out)]
+    assert not any(_alive(pid) for pid in _pids(marker, "victim") + _pids(marker, "optional") + standbys)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_a_crash_looping_node_that_is_not_required_is_left_down_and_the_graph_goes_on(tmp_path: Path) -> None:
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("crasher", marker, exit_after_s=0.3, exit_code=4, required=False),
+                          _talker("steady", marker)])
+    p, lines, reader = _launch_reading(["--graph", str(g)])
+    try:
+        _wait_for(lambda: any("giving up" in ln for ln in list(lines)), 40, "the crash loop given up")
+        assert p.poll() is None, "a node that is not required must not stop the graph"
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        reader.join(timeout=10)
+    out = "".join(lines)
+    assert p.returncode == 0, out
+    assert "giving up; not required: the graph goes on without it" in out, out
+    assert len(_pids(marker, "crasher")) == 3 and len(_pids(marker, "steady")) == 1
 
 
 @pytest.mark.ros
