@@ -74,8 +74,9 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
     from biro_interfaces.msg import Advice, MotorState
 
     # on the ride's clock, as in a replay of the graph: /clock follows the bus time the feeder plays
-    args = [sys.executable, "-m", "biro_mpc.node", "--ros-args", "-p", f"route:={route}", "-p", "use_sim_time:=true",
-            *extra_params]
+    sim = os.environ.get("BENCH_CLOCK", "1") == "1"  # BENCH_CLOCK=0: no /clock, the node on the wall clock (the car)
+    args = [sys.executable, "-m", "biro_mpc.node", "--ros-args", "-p", f"route:={route}", "-p",
+            f"use_sim_time:={'true' if sim else 'false'}", *extra_params]
     proc = subprocess.Popen(args, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     ctx = Context()
     rclpy.init(args=[], context=ctx, signal_handler_options=SignalHandlerOptions.NO)
@@ -118,7 +119,8 @@ def run(rate: float, seconds: float, route: Path, ride_t: np.ndarray, ride_v: np
             m.header.stamp.sec, m.header.stamp.nanosec = split_s(float(ride_t[k]))
             m.vehicle_speed_mps = float(ride_v[k])
             motor.publish(m)
-            clock.publish(Clock(clock=m.header.stamp))
+            if sim:
+                clock.publish(Clock(clock=m.header.stamp))
             if k % battery_every == 0:
                 b = BatteryState()
                 b.header.stamp = m.header.stamp

@@ -34,6 +34,16 @@ def test_tracking_under_mismatch_beats_the_goal_and_the_pid(tracking_run):
     assert out["steps"] == int(round(195.0 / 0.2)) + 1
 
 
+def test_tracking_keeps_the_distance_so_a_heavy_plant_stops_where_the_cycle_stops(cycle):
+    # 150 kg more than the model knows: at full drive the car cannot follow the accelerations the model thinks it
+    # can, so tracking the speed alone stopped it 7 m short of the second stop; the distance gap is closed as well
+    plant = Model("biro").with_effect("extra_mass", {"mass_kg": 150.0}).with_effect("rolling", {"c_r": 0.02})
+    out = summary(run_loop(cycle, plant, LoopSettings(mode="track", horizon_s=5.0, budget_s=2.0)))
+    assert out["failed_steps"] == 0
+    assert out["max_stop_error_m"] <= 1.0  # contract §7
+    assert out["pid"]["max_stop_error_m"] > 1.0  # the same car, driven by the PID on the speed: not a soft case
+
+
 def test_applied_forces_stay_within_the_profiles_limits(tracking_run, eco_run):
     lim = DriveLimits.from_profile(Model("biro").profile)
     for run in (tracking_run, eco_run):

@@ -82,6 +82,22 @@ class Reference:
         return out
 
 
+DISTANCE_TAU_S = 5.0  # tracking closes a distance gap to the reference in about this time
+DISTANCE_CAP_MPS = 1.0  # and never asks for more than this above or below the cycle's speed for it
+
+
+def tracked_speed(ref: Reference, t: np.ndarray, t0: float, d0: float) -> np.ndarray:
+    """The speed a tracking controller aims at, at times t, for a car at distance d0 at t0: the reference's, plus
+    the gap to the reference's distance closed in DISTANCE_TAU_S wherever it moves (where it stands, 0).
+
+    Why: speed alone does not keep the distance. A plant the model does not know (+150 kg on the EUDC) follows
+    the speed within 0.3 km/h RMSE and still drifts 1.8 m, so it stopped 1.8 m past the cycle's last stop."""
+    v = ref.speed(t)
+    gap = float(ref.distance(t0)) - d0  # positive: the car is behind
+    fix = float(np.clip(gap / DISTANCE_TAU_S, -DISTANCE_CAP_MPS, DISTANCE_CAP_MPS))
+    return np.where(v > STOP_SPEED_MPS, np.maximum(v + fix, 0.0), v)
+
+
 def reachable(ref: Reference, physics: MpcPhysics) -> Reference:
     """The reference capped by what the model's car can reach at full drive (its distance with it).
 

@@ -7,7 +7,9 @@ last plan shifted by one step, and b a force the driver estimates from what the 
 is not the model: mass, rolling, aero differ). The speeds are then affine in the forces,
 v = f + Γ·F, and the cost
     Σ (v[k] − v_ref[k])² + w · Σ ((F[k] − F[k−1]) / (J·m))²
-is a dense QP in F alone, with the drive and brake limits of the profile as bounds.
+is a dense QP in F alone, with the drive and brake limits of the profile as bounds. v_ref is the cycle's
+speed plus the car's distance gap to it closed over a few seconds (`reference.tracked_speed`), so the car also
+stops where the cycle stops.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 from biro_core.mpc.boxqp import QpFailure, solve_box_qp
 from biro_core.mpc.physics import MpcPhysics
 from biro_core.mpc.plan import Plan, SolveFailure
-from biro_core.mpc.reference import Reference
+from biro_core.mpc.reference import Reference, tracked_speed
 
 
 @dataclass
@@ -50,9 +52,12 @@ class TrackingMpc:
         self._last: Plan | None = None
         self._active: np.ndarray | None = None
 
-    def target(self, t: np.ndarray) -> np.ndarray:
-        """The speed to track at times t (give a `reachable` reference: the cycle within the car's reach)."""
-        return self.ref.speed(t)
+    def target(self, t: np.ndarray, t0: float | None = None, d0: float | None = None) -> np.ndarray:
+        """The speed to track at times t (give a `reachable` reference: the cycle within the car's reach), with the
+        gap to the reference's distance closed (`tracked_speed`) when the car's (t0, d0) is given."""
+        if t0 is None or d0 is None:
+            return self.ref.speed(t)
+        return tracked_speed(self.ref, t, t0, d0)
 
     def nominal(self, v0: float, t0: float) -> np.ndarray:
         """Speeds v̄[0..N−1] to linearise around: the last plan shifted, else the reference."""
@@ -79,7 +84,7 @@ class TrackingMpc:
         p = np.cumprod(a)  # P[k] for k = 1..N
         tmat = np.where(self._tril, np.outer(p, 1.0 / p), 0.0)  # T[k−1, j] = P[k]/P[j+1]
         gamma = h * tmat
-        target = self.target(t0 + dt * np.arange(1, n + 1))
+        target = self.target(t0 + dt * np.arange(1, n + 1), t0, d0)
         err = p * v0 + tmat @ c - target  # free response minus reference
         q = self.w.speed
         hess = q * (gamma.T @ gamma) + self._dtd
@@ -147,7 +152,7 @@ class TrackingNlp:
     def solve(self, v0: float, d0: float, t0: float, bias_n: float, f_prev: float) -> Plan:
         n, dt = self.n, self.dt
         tk = t0 + dt * np.arange(1, n + 1)
-        target = self.ref.speed(tk)
+        target = tracked_speed(self.ref, tk, t0, d0)  # as TrackingMpc: the same problem
         slope = self.ref.slope(d0 + self.ref.distance(t0 + dt * np.arange(n)) - self.ref.distance(t0))
         if self._x is None:
             x0 = np.concatenate([np.zeros(n), target])
