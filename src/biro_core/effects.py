@@ -311,16 +311,6 @@ class BatteryResistance(Effect):
         return p["r_i_ohm"]
 
 
-def _exp(x: Any, ops: Any) -> Any:
-    """e^x on any ops: `ops.exp` where the namespace has it, else the exact identity (1 + tanh(x/2)) / (1 − tanh(x/2))
-    (relative error ~1e-13 for |x| < 10, the range the bounded parameters allow)."""
-    f = getattr(ops, "exp", None)
-    if f is not None:
-        return f(x)
-    h = ops.tanh(0.5 * x)
-    return (1.0 + h) / (1.0 - h)
-
-
 T_REF_K = 298.15  # 25 °C: the temperature a pack's datasheet resistance is stated at
 
 
@@ -347,7 +337,7 @@ class BatteryResistanceTemp(Effect):
             return 1.0
         # clipped to −40 … 80 °C so a sensor's garbage cannot make the exponent explode (×190 at most)
         t = ops.minimum(ops.maximum(st.battery_temp_k, 233.15), 353.15)
-        return _exp(p["activation_k"] * (1.0 / t - 1.0 / p["ref_temp_k"]), ops)
+        return ops.exp(p["activation_k"] * (1.0 / t - 1.0 / p["ref_temp_k"]))
 
 
 class ColdRegenLimit(Effect):

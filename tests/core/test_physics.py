@@ -154,6 +154,7 @@ def _random_states(n, seed=3):
         speed=rng.uniform(0.0, 14.0, n), accel=rng.uniform(-3, 2, n), slope=rng.uniform(-0.12, 0.12, n),
         heading=rng.uniform(0, 2 * np.pi, n), ambient_temp_k=rng.uniform(250, 310, n),
         air_density=rng.uniform(1.1, 1.35, n), soc=rng.uniform(0.5, 0.95, n),
+        battery_temp_k=rng.uniform(250, 310, n),
     )
 
 
@@ -164,8 +165,12 @@ def test_numpy_and_casadi_agree_for_every_effect(effect):
     base = ["inertia"] if effect in ("battery_resistance",) else ["inertia", "rolling", "aero"]
     if effect in ("road_load",):
         base = ["inertia"]
-    names = base + [effect] + (["regen"] if effect in ("motor_losses", "drive_efficiency") else [])
+    names = base + [effect] + (["regen"] if effect in ("motor_losses", "drive_efficiency", "cold_regen_limit") else [])
+    names += ["battery_resistance"] if effect == "battery_resistance_temp" else []
     model = Model(effects=list(dict.fromkeys(names)))
+    if effect == "cold_regen_limit":  # a cap that binds on some of the random states
+        model.values["regen"]["max_force_n"] = 4000.0
+        model.values[effect].update(w_per_kelvin=500.0, zero_temp_k=255.0)
     states = _random_states(200)
     pt_np = model.point(RideState(**states), 80.0, NUMPY)
     sym = {k: ca.SX.sym(k) for k in states}
@@ -178,6 +183,11 @@ def test_numpy_and_casadi_agree_for_every_effect(effect):
     expected = [np.broadcast_to(getattr(pt_np, o), (200,)) for o in outputs] + list(pt_np.forces.values())
     for got, want in zip(res, expected):
         assert np.max(np.abs(np.asarray(got).ravel() - want)) < 1e-9
+    r_np = np.broadcast_to(np.asarray(model.internal_resistance(RideState(**states), NUMPY), dtype=float), (200,))
+    r_ca = ca.Function("r", list(sym.values()), [ca.SX(model.internal_resistance(RideState(**sym), CASADI))]).map(200)
+    assert np.max(np.abs(np.asarray(r_ca(*[states[k][None, :] for k in sym])).ravel() - r_np)) < 1e-12
+    if effect == "battery_resistance_temp":
+        assert np.ptp(r_np) > 0.5 * model.battery().r_i_ohm  # it acts on the random cell temperatures
     # the battery model is symbolic too
     bat = model.battery()
     assert float(bat.ocv_casadi(0.37)) == pytest.approx(float(bat.ocv(0.37)), abs=1e-12)

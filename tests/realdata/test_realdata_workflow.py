@@ -110,7 +110,8 @@ def heldout_errors(i3_trips, start_profile) -> dict[str, float]:
     start = load_profile(str(start_profile))
     trips = SUMMER + WINTER
     rides = {t: prepare_ride(load_ride(i3_trips / f"{t}.csv"), start) for t in trips}
-    model = Model(start).with_effect("cold_road_load")
+    # battery_resistance_temp moves only the voltage and SOC, not the terminal power these errors compare
+    model = Model(start).with_effect("cold_road_load").with_effect("battery_resistance_temp")
     assert model.names == load_profile("bmw_i3").model  # the structure the bundled profile ships
     free = parse_free(model, FREE_SUMMER + ["cold_road_load"])
     errs = {}

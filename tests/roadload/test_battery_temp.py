@@ -117,6 +117,7 @@ def test_absent_battery_temperature_leaves_every_result_unchanged() -> None:
     assert bare.inputs.battery_temp_k is None and "battery_temp" not in bare.available
     assert "battery_temp" in ride.available
     old = Model(PROFILE)
+    old = old.without("battery_resistance_temp") if old.has("battery_resistance_temp") else old  # as before it
     new = old.with_effect("battery_resistance_temp").with_effect("cold_regen_limit")
     e_old, e_new = old.evaluate(bare.inputs), new.evaluate(bare.inputs)
     for field in ("battery_power", "current", "voltage", "soc", "battery_loss", "ideal_power"):

@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 
 from biro_core import roadload as rl
+from biro_core.fit import fit_resistance_temp, voltage_steps
 from biro_core.importers import import_ride
+from biro_core.model import Model
 from biro_core.profile import load_profile
 from biro_core.ride import prepare_ride
 
@@ -29,7 +31,7 @@ pytestmark = pytest.mark.realdata
 
 
 @pytest.fixture(scope="module")
-def loads() -> dict[str, rl.SteadyLoad]:
+def prepared() -> dict:
     env = os.environ.get("BIRO_REAL_DATA")
     base = Path(env) if env else ROOT.parent / "shared" / "data"
     if not (base / "bmw_i3_tum").is_dir():
@@ -39,8 +41,26 @@ def loads() -> dict[str, rl.SteadyLoad]:
     for trip in SUMMER + WINTER:
         tel = import_ride(base / "bmw_i3_tum" / f"{trip}.csv.gz", "tum-bmw-i3").telemetry
         del tel.columns["accel_long_mps2"]  # slope from elevation_m alone (see the docstring)
-        out[trip] = rl.steady_load(prepare_ride(tel, prof), prof, trip)
+        out[trip] = prepare_ride(tel, prof)
     return out
+
+
+@pytest.fixture(scope="module")
+def loads(prepared) -> dict[str, rl.SteadyLoad]:
+    prof = load_profile("bmw_i3")
+    return {trip: rl.steady_load(ride, prof, trip) for trip, ride in prepared.items()}
+
+
+def test_cold_pack_resistance_predicted_from_the_summer_trips(prepared):
+    """R_i(T) (battery_resistance_temp) fitted on the summer trips' 1-s voltage steps (cells at 17-32 °C) predicts
+    the winter trips' (5-20 °C) better than one constant R_i does, trip by trip: docs/roadload.md §3, where the
+    27 trips give B = 2977 ± 15 K."""
+    steps = {trip: voltage_steps(ride) for trip, ride in prepared.items()}
+    fit = fit_resistance_temp(Model(load_profile("bmw_i3")), [steps[t] for t in SUMMER])
+    assert fit.delta_bic < -10
+    assert 2000.0 < fit.activation_k < 4500.0  # E_a 17-37 kJ/mol: a Li-ion pulse resistance
+    better = [fit.rms_on(steps[t], temperature=True) < 0.8 * fit.rms_on(steps[t], temperature=False) for t in WINTER]
+    assert sum(better) >= len(WINTER) - 2, better
 
 
 def _argonne(speed_mps):

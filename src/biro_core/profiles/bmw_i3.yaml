@@ -10,6 +10,9 @@
 # `biro fit` on all 27 trips with those fixed. Held out (5-fold by trip): median |energy error| 4.7 → 3.2 %, p90
 # 15.3 → 14.3 %, winter p90 6.2 → 4.9 %; in-sample on the 27 trips median -0.8 %, p90 |error| 13.5 %. The
 # three lines below are the calibration before issue 12 (study_real_data.py), which set the structure.
+# Issue 12.5 (docs/roadload.md §3, bench/study_i3_limits.py --battery): R_i against the cell temperature
+# (battery_temp_c) from 1-s current steps, held out by trip; it moves the voltage, current and SOC, not the trip energy.
+# cold_regen_limit was tried and is not in the model: held out it did not hold (its T_0 ran to its bound).
 # Calibrated by `biro fit` on 27 rides (TripA01.csv, TripA02.csv, TripA03.csv, TripA04.csv, TripA05.csv, TripA06.csv, TripA07.csv, TripA08.csv, TripA09.csv, TripA10.csv, TripA11.csv, TripA12.csv, TripA13.csv, TripA14.csv, TripA15.csv, TripA16.csv, TripB02.csv, TripB03.csv, TripB05.csv, TripB06.csv, TripB11.csv, TripB13.csv, TripB16.csv, TripB17.csv, TripB18.csv, TripB19.csv, TripB20.csv).
 # Fitted: inertia.rotating_mass_factor, road_load.f2_n_s2_per_m2, drive_map.c0_w, drive_map.c1_w_s_per_rad, drive_map.c2_w_per_nm2, drive_map.k_power, drive_map.idle_power_w, cold_road_load.per_kelvin.
 # Energy error after the fit: median -1.97 %, p90 |error| 14.52 %.
@@ -53,6 +56,7 @@ model:
 - battery_resistance
 - regen
 - cold_road_load
+- battery_resistance_temp
 effects:
   inertia:
     rotating_mass_factor: 1.22893  # biro fit, 27 trips, road load fixed (study_roadload.py)
@@ -68,8 +72,11 @@ effects:
     c2_w_per_nm2: 0.101598
     k_power: 0.0751357
     idle_power_w: 433.048
-  battery_resistance:
-    r_i_ohm: 0.1
+  battery_resistance:  # at 25 °C; 1-s voltage steps of the 27 trips (fit.fit_resistance_temp; was a 0.1 Ω guess)
+    r_i_ohm: 0.0710
+  battery_resistance_temp:  # R_i(T) = R_i·exp(B·(1/T − 1/298.15 K)), B ± 15 K (E_a 25 kJ/mol), same steps; voltage only
+    activation_k: 2977.0
+    ref_temp_k: 298.15
   regen:
     max_force_n: 3500.0
     soc_limit: 0.95
