@@ -45,9 +45,11 @@ from pathlib import Path
 import numpy as np
 
 MODULES = {"can_bridge": "biro_can_bridge.node", "elevation": "biro_elevation.node",
-           "dynamics": "biro_dynamics.node", "recorder": "biro_bringup.recorder", "mpc": "biro_mpc.node"}
+           "dynamics": "biro_dynamics.node", "recorder": "biro_bringup.recorder", "mpc": "biro_mpc.node",
+           "predictor": "biro_predictor.node"}
 STREAMS = {"elevation": "/biro/elevation", "dynamics": "/biro/energy", "mpc": "/biro/advice",
-           "can_bridge": "/biro/motor"}
+           "predictor": "/biro/range", "can_bridge": "/biro/motor"}
+ROUTE_NODES = ("mpc", "predictor")  # run only with --route: a scenario killing one replays with the ride's route
 RESTART_AIM_S = 3.0
 SAVE_PERIOD_S = 0.2  # the dynamics node's state_save_period_s in these runs (wall time)
 
@@ -105,6 +107,18 @@ def make_ride_log(folder: Path, duration_s: float = 100.0, seed: int = 3) -> Pat
         if r.returncode:
             raise RuntimeError(r.stderr)
     return log
+
+
+def make_route(log: Path) -> Path:
+    """The ride's own route (routefile.route_from_ride on the simulated ride's CSV), for the mpc and
+    predictor nodes (they run only with --route)."""
+    from biro_core.readers import load_ride
+    from biro_core.routefile import route_from_ride, write_route
+
+    route = log.with_name(log.stem + "_route.csv")
+    if not route.exists():
+        write_route(route, route_from_ride(load_ride(log.with_suffix(".csv"))))
+    return route
 
 
 def battery_series(log: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -190,9 +204,9 @@ class Observer:
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
         types = {"/biro/energy": EnergyEstimate, "/biro/elevation": ElevationEstimate, "/biro/motor": MotorState}
         try:
-            from biro_interfaces.msg import Advice
+            from biro_interfaces.msg import Advice, Range
 
-            types["/biro/advice"] = Advice
+            types["/biro/advice"], types["/biro/range"] = Advice, Range
         except ImportError:
             pass
         for node, topic in STREAMS.items():
@@ -233,11 +247,13 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
     state = workdir / "dyn_state.json"
     params = workdir / "params.yaml"
     params.write_text(f"dynamics:\n  ros__parameters:\n    state_file: {state}\n"
-                      f"    state_save_period_s: {SAVE_PERIOD_S}\n")  # restart policy: graph.yaml's own
+                      f"    state_save_period_s: {SAVE_PERIOD_S}\n"
+                      "predictor:\n  ros__parameters:\n    state_save_period_s: 1.0\n")  # restart policy: graph.yaml's
+    route = ["--route", str(make_route(log))] if any(n in ROUTE_NODES for f in faults for n in f.nodes) else []
     obs = Observer()
     run = Run()
     proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate",
-                             str(rate), "--record", str(record), "--params", str(params)],
+                             str(rate), "--record", str(record), "--params", str(params), *route],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
@@ -287,13 +303,14 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
     run.bags = _bags(record)
     readable = {b: _bag_readable(b) for b in run.bags}
     all_readable = all(ok for ok, _ in readable.values())
-    restore_lines = [ln for ln in run.output.splitlines() if "resumed from" in ln or "saved state rejected" in ln
-                     or "no saved state" in ln]
+    restore_lines = {n: [ln for ln in run.output.splitlines() if f"[{n}]" in ln and (
+        "resumed from" in ln or "saved state rejected" in ln or "no saved state" in ln)]
+        for n in ("dynamics", "predictor")}
     bag_starts = _bag_first_stamps(run.bags)
     energy = list(obs.energy)  # in arrival order
     dyn_gaps: list[tuple[float, float]] = []
     rec_gaps: list[tuple[float, float]] = []
-    n_dyn = 0
+    n_dyn = n_pred = 0
     for f, t_kill, saved in kills:
         label = name or "+".join(f.nodes)
         for n in f.nodes:
@@ -307,7 +324,8 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
             if n == "dynamics":
                 n_dyn += 1
                 # restore_lines[0] is the first start's
-                row.state = restore_lines[n_dyn] if len(restore_lines) > n_dyn else "(no restore line)"
+                row.state = restore_lines["dynamics"][n_dyn] if len(restore_lines["dynamics"]) > n_dyn \
+                    else "(no restore line)"
                 row.state = _short_state(row.state)
                 # The gap: from the ride time of the state the node restores (its file at the kill;
                 # the counters since its last save die with it) to its first estimate after the restart
@@ -332,6 +350,16 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                 row.state = "no persisted state (re-converges from the DEM / GNSS)"
                 row.gap_wh = 0.0
                 row.note = "energy counting goes on (slope held, then flat road assumed)"
+            elif n == "predictor":
+                n_pred += 1  # its learned state (the filter) after its own sanity check (predict.live.LiveFeed.restore)
+                lines_p = restore_lines["predictor"]
+                row.state = _short_state(lines_p[n_pred]) if len(lines_p) > n_pred else "(no restore line)"
+                row.gap_wh = 0.0
+                row.note = "energy counting goes on (the dynamics node's); range again from the restored filter"
+            elif n == "mpc":
+                row.state = "no persisted state (advice from the route and the live state)"
+                row.gap_wh = 0.0
+                row.note = "energy counting goes on; no advice while down"
             else:
                 row.state = "no persisted state"
             row.bag_readable = "yes" if all_readable else "NO: " + "; ".join(
@@ -463,6 +491,7 @@ def scenarios(rng: random.Random, duration_s: float, quick: bool) -> list[tuple[
                          Fault(m2[2], ("elevation", "recorder"))]),
         ("state corrupted while down", [Fault(m3[0], ("dynamics",), corrupt_state=True),
                                         Fault(m3[1], ("dynamics", "recorder"))]),
+        ("with a route", [Fault(m2[0], ("predictor",)), Fault(m2[1], ("mpc",)), Fault(m2[2], ("mpc", "predictor"))]),
     ]
 
 
@@ -473,6 +502,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=3.0)
     ap.add_argument("--duration", type=float, default=100.0, help="ride length, s")
     ap.add_argument("--only", help="one scenario: kill these nodes (comma-separated) at random moments")
+    ap.add_argument("--scenario", help="only the scenarios of the matrix whose name contains this")
     ap.add_argument("--md", type=Path, help="also write the table as Markdown to this file")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (bags, launcher output)")
     args = ap.parse_args(argv)
@@ -487,6 +517,8 @@ def main(argv: list[str] | None = None) -> int:
         log = make_ride_log(Path(tmp), args.duration)
         t_bus, _p = battery_series(log)
         plan = scenarios(rng, float(t_bus[-1] - t_bus[0]), args.quick)
+        if args.scenario:
+            plan = [(n, f) for n, f in plan if args.scenario in n]
         if args.only:
             plan = [(args.only, [Fault(0.5 * float(t_bus[-1] - t_bus[0]), tuple(args.only.split(",")))])]
         for i, (name, faults) in enumerate(plan):

@@ -83,3 +83,73 @@ def test_signal_stops_node_process(tmp_path: Path, sig: signal.Signals) -> None:
     assert p.returncode == 0, err
     assert time.monotonic() - t0 < 3.0
     assert "Traceback" not in err and "RCLError" not in err, err
+
+
+def _standby(tmp_path: Path, preload: list[str]) -> tuple[subprocess.Popen, Path, Path]:
+    """A testing node started as a warm standby (BIRO_STANDBY=1) with a module list to preload."""
+    from biro_ros.noderunner import PRELOAD_ENV, STANDBY_ENV, block_stop_signals
+
+    marker, listing = tmp_path / "m", tmp_path / "node.modules"
+    listing.write_text("\n".join(preload) + "\n")
+    p = subprocess.Popen([sys.executable, "-m", "biro_bringup.testing_nodes", "--ros-args", "-p",
+                          f"marker_dir:={marker}"], env={**os.environ, STANDBY_ENV: "1", PRELOAD_ENV: str(listing)},
+                         stdin=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=block_stop_signals)
+    return p, marker, listing
+
+
+def _loaded(pid: int, module_file: str) -> bool:
+    return module_file in Path(f"/proc/{pid}/maps").read_text()
+
+
+@pytest.mark.timeout(60)
+def test_a_warm_standby_preloads_waits_and_becomes_the_node_on_go(tmp_path: Path) -> None:
+    """Before "go" a standby has imported what its kind had loaded (here the decimal C extension, which
+    the testing node itself never imports) but built no node (no marker); "go" makes it the node, and
+    the node then lists its modules for the next standby, the preloaded one included."""
+    p, marker, listing = _standby(tmp_path, ["_decimal", "no_such_module_anywhere"])
+    try:
+        deadline = time.monotonic() + 30
+        while not _loaded(p.pid, "_decimal") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _loaded(p.pid, "_decimal"), "the standby did not preload the listed module"
+        time.sleep(0.5)
+        assert not list(marker.glob("*")) and p.poll() is None  # waiting, no node built
+        p.stdin.write("go\n")
+        p.stdin.flush()
+        while not list(marker.glob("*")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert [m.suffix for m in marker.glob("*")] == [f".{p.pid}"], "go did not build the node"
+        while "rclpy" not in listing.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        names = listing.read_text().split()
+        assert "_decimal" in names and "rclpy" in names
+        os.kill(p.pid, signal.SIGINT)
+        p.stdin.close()
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    err = p.stderr.read()
+    assert p.returncode == 0, err
+    assert "Traceback" not in err, err
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("how", ["eof", "sigterm"])
+def test_a_standby_not_needed_exits_0_without_building_the_node(tmp_path: Path, how: str) -> None:
+    p, marker, _listing = _standby(tmp_path, ["json"])
+    try:
+        time.sleep(1.0)  # typically still importing: an end at any moment is a clean one
+        if how == "eof":
+            p.stdin.close()
+        else:
+            os.kill(p.pid, signal.SIGTERM)
+        p.wait(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        p.stdin.close()
+    err = p.stderr.read()
+    assert p.returncode == 0, err
+    assert not list(marker.glob("*")), "a standby told to end built the node"
+    assert "Traceback" not in err, err
