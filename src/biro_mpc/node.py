@@ -28,6 +28,7 @@ from rclpy.serialization import deserialize_message
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
 from biro_core.mpc.advisor import Advisor, BusLag, ReplayRate
+from biro_core.mpc.eco import MIN_HORIZON_S
 from biro_core.profile import load_profile
 from biro_core.rostime import split_s, stamp_to_s
 from biro_core.routefile import read_route
@@ -70,12 +71,17 @@ class MpcNode(Node):
         profile = declare(self, "profile", "biro", "vehicle profile: a bundled name or a YAML path")
         route = declare(self, "route", "", "route file (contract §8); '' = no route, no advice")
         dt = declare(self, "dt_s", 0.2, "control step of the plan, s", min_value=0.05, max_value=1.0)
+        self._dt = dt
         mode = declare(self, "mode", "eco", "eco: least energy within the band; track: follow the route's speed",
-                       choices=("eco", "track"), on_change=lambda v: self._configure(mode=v))
+                       choices=("eco", "track"), check=lambda v: self._horizon_problem(v, None),
+                       on_change=lambda v: self._configure(mode=v))
         horizon = declare(self, "horizon_s", 10.0, "prediction horizon, s (the cost grows with it; at least two "
-                          "control steps)", min_value=0.4, max_value=60.0,
-                          check=lambda v: None if v >= 2.0 * dt - 1e-9 else f"shorter than two control steps "
-                          f"({2.0 * dt:g} s)", on_change=lambda v: self._configure(horizon_s=v))
+                          f"control steps, and {MIN_HORIZON_S:g} s in eco)", min_value=0.4, max_value=60.0,
+                          check=lambda v: self._horizon_problem(None, v),
+                          on_change=lambda v: self._configure(horizon_s=v))
+        why = self._horizon_problem(mode, horizon)
+        if why:
+            raise ValueError(f"parameter 'horizon_s': {why}")
         band = declare(self, "band_kmh", 3.0, "eco: allowed deviation from the route's speed, km/h",
                        min_value=0.1, max_value=30.0, on_change=lambda v: self._configure(band_kmh=v))
         accel = declare(self, "accel_weight", 100.0, "eco cost weight of the acceleration, J per (m/s²)² and s "
@@ -133,6 +139,18 @@ class MpcNode(Node):
         self.create_subscription(BatteryState, "biro/battery", self.on_battery_raw, qos, raw=True)
         self.pub = self.create_publisher(Advice, "biro/advice", 10)
         self.diagnostics = diag.DiagnosticsPublisher(self, self.statuses)
+
+    def _horizon_problem(self, mode: str | None, horizon: float | None) -> str | None:
+        """Why (mode, horizon) cannot plan, the missing one being the current value; None when they can."""
+        if not (self.has_parameter("mode") and self.has_parameter("horizon_s")) and (mode is None or horizon is None):
+            return None  # while declaring: checked once both are known
+        mode = self.get_parameter("mode").value if mode is None else mode
+        horizon = self.get_parameter("horizon_s").value if horizon is None else horizon
+        if horizon < 2.0 * self._dt - 1e-9:
+            return f"horizon {horizon:g} s is shorter than two control steps ({2.0 * self._dt:g} s)"
+        if mode == "eco" and horizon < MIN_HORIZON_S - 1e-9:
+            return f"horizon {horizon:g} s is too short for the eco mode (at least {MIN_HORIZON_S:g} s)"
+        return None
 
     def _configure(self, **change: Any) -> None:
         """A tunable controller parameter changed (validated already): the advisor rebuilds before the next

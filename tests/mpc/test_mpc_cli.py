@@ -62,6 +62,7 @@ def test_eco_on_a_recorded_ride_uses_its_own_speed(tmp_path, cycle_csv):
 @pytest.mark.parametrize("argv, words", [
     (["--mode", "eco", "--band", "0"], "--band"),
     (["--horizon", "0.1"], "--horizon"),
+    (["--mode", "eco", "--horizon", "0.4"], "too short for --mode eco"),  # it would miss stops (eco.MIN_HORIZON_S)
     (["--dt", "5"], "--dt"),
     (["--plant-effect", "nonsense"], "unknown effect"),
     (["--plant-crew-mass", "-5"], "--plant-crew-mass"),

@@ -150,6 +150,9 @@ def test_tunable_and_read_only_parameters(tuned):
     assert not set_param("rate_hz", 500.0).successful and node.rate == 5.0  # outside its range
     assert not set_param("mode", "sport").successful and node.advisor.mode == "eco"
     assert not set_param("horizon_s", 0.3).successful and node.advisor.horizon_s == 10.0
+    assert not set_param("horizon_s", 0.6).successful and node.advisor.horizon_s == 10.0  # eco needs >= 1 s
+    assert set_param("mode", "track").successful and set_param("horizon_s", 0.6).successful  # track does not
+    assert not set_param("mode", "eco").successful and node.advisor.mode == "track"  # not with that horizon
 
 
 def test_band_kmh_narrows_the_advice_at_once(tuned):

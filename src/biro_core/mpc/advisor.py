@@ -19,7 +19,7 @@ import numpy as np
 
 from biro_core.cycles import PAPER_DRIVING, Cycle, speed_profile_over_distance
 from biro_core.model import Model
-from biro_core.mpc.eco import EcoMpc, EcoSettings
+from biro_core.mpc.eco import MIN_HORIZON_S, EcoMpc, EcoSettings
 from biro_core.mpc.physics import Conditions, MpcPhysics
 from biro_core.mpc.plan import Plan, SolveFailure
 from biro_core.mpc.reference import KMH, Reference, reachable
@@ -164,6 +164,8 @@ class Advisor:
         self.eco = EcoSettings(bisections=ADVICE_BISECTIONS)
         self.track = TrackingWeights()
         self._soc0 = route.soc_pct / 100.0 if route.soc_pct is not None else 0.8
+        if mode == "eco" and horizon_s < MIN_HORIZON_S - 1e-9:
+            raise ValueError(f"horizon_s {horizon_s:g} s is too short for the eco mode (at least {MIN_HORIZON_S:g} s)")
         self.ctl = self._controller()
         self.stats = AdvisorStats()
         self._plan: Plan | None = None
@@ -182,27 +184,28 @@ class Advisor:
         The band only moves the eco bounds (the reference within the car's reach does not depend on it); a
         mode, horizon or weight builds the controller anew on the same physics and reference (a few ms; the
         eco multiplier's warm start starts over). The last plan stays, for the fallback."""
+        if band_kmh is not None and not (math.isfinite(band_kmh) and band_kmh > 0.0):
+            raise ValueError(f"band_kmh must be > 0, not {band_kmh!r}")
+        new_mode = self.mode if mode is None else mode
+        new_h = self.horizon_s if horizon_s is None else float(horizon_s)
+        if new_mode not in ("eco", "track"):
+            raise ValueError(f"mode must be eco or track, not {mode!r}")
+        if not (math.isfinite(new_h) and new_h >= 2.0 * self.dt - 1e-9):
+            raise ValueError(f"horizon_s must be at least two control steps ({2.0 * self.dt:g} s), not {horizon_s!r}")
+        if new_mode == "eco" and new_h < MIN_HORIZON_S - 1e-9:
+            raise ValueError(f"horizon_s {new_h:g} s is too short for the eco mode (at least {MIN_HORIZON_S:g} s)")
+        for name, value in (("accel_weight", accel_weight), ("force_change_weight", force_change_weight)):
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be >= 0, not {value!r}")
+        # all checked: now change (a refused change leaves the advisor as it was)
         if band_kmh is not None:
-            if not (math.isfinite(band_kmh) and band_kmh > 0.0):
-                raise ValueError(f"band_kmh must be > 0, not {band_kmh!r}")
             self.ref.band_mps = band_kmh * KMH  # the controllers read it at each solve
-        rebuild = False
-        if mode is not None and mode != self.mode:
-            if mode not in ("eco", "track"):
-                raise ValueError(f"mode must be eco or track, not {mode!r}")
-            self.mode, rebuild = mode, True
-        if horizon_s is not None and horizon_s != self.horizon_s:
-            if not (math.isfinite(horizon_s) and horizon_s >= 2.0 * self.dt):
-                raise ValueError(f"horizon_s must be at least two control steps ({2.0 * self.dt} s), not {horizon_s!r}")
-            self.horizon_s, rebuild = float(horizon_s), True
+        rebuild = new_mode != self.mode or new_h != self.horizon_s
+        self.mode, self.horizon_s = new_mode, new_h
         if accel_weight is not None and accel_weight != self.eco.accel_weight:
-            if not (math.isfinite(accel_weight) and accel_weight >= 0.0):
-                raise ValueError(f"accel_weight must be >= 0, not {accel_weight!r}")
             self.eco = replace(self.eco, accel_weight=float(accel_weight))
             rebuild = True
         if force_change_weight is not None and force_change_weight != self.track.force_change:
-            if not (math.isfinite(force_change_weight) and force_change_weight >= 0.0):
-                raise ValueError(f"force_change_weight must be >= 0, not {force_change_weight!r}")
             self.track = replace(self.track, force_change=float(force_change_weight))
             rebuild = True
         if rebuild:
@@ -230,7 +233,10 @@ class Advisor:
         start, cpu0 = time.perf_counter(), time.thread_time()
         reason = ""
         try:
-            plan = self.ctl.solve(max(speed_mps, 0.0), distance_m, t0, 0.0, self._force)
+            # tracking closes a distance gap to the reference; here the reference is re-anchored to the car at each
+            # advice instead, so the car is where the reference is (t0 is a grid instant: up to 0.4 m apart)
+            d0 = distance_m if self.mode == "eco" else float(self.ref.distance(t0))
+            plan = self.ctl.solve(max(speed_mps, 0.0), d0, t0, 0.0, self._force)
             if time.perf_counter() - start > self.budget_s:
                 raise SolveFailure(f"over the {1000 * self.budget_s:.0f} ms budget")
             self._plan, self._plan_t = plan, now_s

@@ -17,7 +17,7 @@ from biro_core.cycles import Cycle
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
 from biro_core.mpc.driver import MpcDriver
-from biro_core.mpc.eco import EcoMpc, EcoSettings, offline_optimum
+from biro_core.mpc.eco import MIN_HORIZON_S, EcoMpc, EcoSettings, offline_optimum
 from biro_core.mpc.physics import Conditions, MpcPhysics
 from biro_core.mpc.reference import KMH, Reference, reachable
 from biro_core.mpc.tracking import TrackingMpc
@@ -47,6 +47,9 @@ class LoopSettings:
             raise BiroInputError(f"--dt {self.dt_s:g} s is outside 0.05..1")
         if not self.dt_s <= self.horizon_s <= 60.0:
             raise BiroInputError(f"--horizon {self.horizon_s:g} s is outside {self.dt_s:g}..60 (at least one step)")
+        if self.mode == "eco" and self.horizon_s < MIN_HORIZON_S - 1e-9:
+            raise BiroInputError(f"--horizon {self.horizon_s:g} s is too short for --mode eco (at least "
+                                 f"{MIN_HORIZON_S:g} s: a shorter plan sees no gain in keeping up, and misses stops)")
         if not 0.1 <= self.band_kmh <= 30.0:
             raise BiroInputError(f"--band {self.band_kmh:g} km/h is outside 0.1..30")
 

@@ -31,6 +31,10 @@ ACCEL_MARGIN = 0.98  # of the model's full-drive acceleration, for the reach of 
 DECEL_REACH = 5.0  # m/s², how fast it can come down to a band it is above
 LAM_BRACKET = 60.0  # J/m around the last multiplier
 DIST_TOL_M = 0.02  # the distance is kept to this (the stops' 1 m needs far less)
+# The plan has no value for the speed it ends with, so over a horizon shorter than this the energy of speeding up
+# outweighs any multiplier's reward for the distance: at 0.4 s the car fell 10 m behind the band's lower edge and
+# stopped 17.7 m short of a stop (0.8 s: 3.5 m; 1 s: 0.0 m, on the MPC tests' stop-and-go cycle)
+MIN_HORIZON_S = 1.0
 
 
 @dataclass
