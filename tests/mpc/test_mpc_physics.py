@@ -74,3 +74,24 @@ def test_box_qp_matches_a_general_bound_constrained_solver():
         assert 0.5 * x @ h @ x + g @ x == pytest.approx(ref.fun, rel=1e-6, abs=1e-6)
         assert np.all(x >= lb - 1e-12) and np.all(x <= ub + 1e-12)
         assert np.all(x[act < 0] == lb[act < 0]) and np.all(x[act > 0] == ub[act > 0])
+
+
+def test_a_cold_pack_costs_the_plan_more_through_the_models_own_resistance():
+    # battery_resistance_temp (Arrhenius R_i(T)) acts in the controller once the cells' temperature is known: the
+    # same R_i the model gives, in both the numpy tables (eco) and the CasADi function (tracking, the NLP peer)
+    model = Model("biro").with_effect("battery_resistance_temp", {})
+    base = Conditions.for_model(model)
+    v, a = np.array([8.0]), np.array([0.8])  # a hard pull: I²R matters
+    warm = MpcPhysics(model, Conditions(base.crew_mass_kg, base.ambient_temp_k, base.air_density, 298.15))
+    cold = MpcPhysics(model, Conditions(base.crew_mass_kg, base.ambient_temp_k, base.air_density, 258.15))
+    unknown = MpcPhysics(model, base)
+    p_warm, p_cold = warm.cell_power_np(v, a, 0.0, 0.8)[0], cold.cell_power_np(v, a, 0.0, 0.8)[0]
+    assert p_cold > p_warm * 1.002
+    assert float(cold.cell_power(8.0, 0.8, 0.0, 0.8)) == pytest.approx(p_cold, rel=1e-6)
+    st = RideState(speed=8.0, accel=0.8, slope=0.0, heading=None, air_density=base.air_density, soc=0.8,
+                   battery_temp_k=258.15)
+    r_cold = model.internal_resistance(st)
+    truth = model.battery().solve(model.point(st, base.crew_mass_kg).terminal_power, 0.8, r_cold).ideal_power_w
+    assert p_cold == pytest.approx(float(truth), rel=1e-9)
+    assert unknown.cell_power_np(v, a, 0.0, 0.8)[0] == pytest.approx(
+        MpcPhysics(Model("biro"), Conditions.for_model(Model("biro"))).cell_power_np(v, a, 0.0, 0.8)[0], rel=1e-12)

@@ -29,6 +29,7 @@ class Conditions:
     crew_mass_kg: float
     ambient_temp_k: float = 15.0 + ZERO_C_K
     air_density: float = float(air_density(P0_SEA_LEVEL, 15.0 + ZERO_C_K))
+    battery_temp_k: float | None = None  # the cells' temperature, K (None: unknown, the effects that need it rest)
 
     @classmethod
     def for_model(cls, model: Model, crew_mass_kg: float | None = None, ambient_temp_c: float = 15.0) -> Conditions:
@@ -62,6 +63,7 @@ class MpcPhysics:
         st = RideState(
             speed=rolling, accel=a, slope=s, heading=None, air_density=cond.air_density, soc=soc,
             ambient_temp_k=cond.ambient_temp_k if model.has("cold_road_load") else None,
+            battery_temp_k=cond.battery_temp_k,
         )
         pt = model.point(st, cond.crew_mass_kg, CASADI)
         wheel = pt.wheel_force
@@ -70,7 +72,9 @@ class MpcPhysics:
         self._battery = battery
         v_oc = battery.ocv_casadi(soc)
         p_term = pt.terminal_power
-        current = battery.current_casadi(p_term, soc)  # eq. 6, the battery's own (its stable root)
+        # eq. 6, the battery's own (its stable root), with the model's R_i for the state (the constant unless an
+        # effect such as battery_resistance_temp makes it depend on the cells' temperature)
+        current = battery.current_casadi(p_term, soc, r_i_ohm=model.internal_resistance(st, CASADI))
         self.resist = ca.Function("resist", [v, s], [rest])
         self.dresist = ca.Function("dresist", [v, s], [ca.jacobian(rest, v)])
         self.wheel = ca.Function("wheel", [v, a, s], [wheel])
@@ -99,10 +103,11 @@ class MpcPhysics:
             speed=np.maximum(v, 2.0 * self.standstill), accel=a, slope=slope, heading=None,
             air_density=self.cond.air_density, soc=soc,
             ambient_temp_k=self.cond.ambient_temp_k if self.model.has("cold_road_load") else None,
+            battery_temp_k=self.cond.battery_temp_k,
         )
         pt = self.model.point(st, self.cond.crew_mass_kg, NUMPY)
         terminal = np.broadcast_to(np.asarray(pt.terminal_power, dtype=float), shape)
-        res = self._battery.solve(terminal, soc)
+        res = self._battery.solve(terminal, soc, self.model.internal_resistance(st, NUMPY))
         return np.asarray(res.ideal_power_w, dtype=float)  # of `shape`: the terminal power's
 
     def resist_np(self, v: np.ndarray, slope: np.ndarray) -> np.ndarray:
