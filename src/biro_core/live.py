@@ -27,6 +27,7 @@ from biro_core.ops import SCALAR
 from biro_core.ride import SPEED_WINDOW_S
 
 POLY_ORDER = 4  # as biro_core.numerics.smooth_derivative, called by prepare_ride
+_BUFFER_START = 512  # samples of the array buffers at first (a 2 s window at 50 Hz is ~100)
 
 
 @dataclass
@@ -89,8 +90,12 @@ class LiveEstimator:
         self.battery = model.battery()
         self.window_s = window_s
         self.buf: deque[LiveSample] = deque()
-        self._t: deque[float] = deque()  # times and speeds of buf, for fast array views
-        self._v: deque[float] = deque()
+        self._t: deque[float] = deque()  # times of buf, for the Python-level scans
+        # times and speeds of buf in numpy arrays too ([_i0, _i1) of a buffer that is compacted when it
+        # fills): the smoothing fit takes views of them instead of converting the deques at every sample
+        self._tb = np.empty(_BUFFER_START)
+        self._vb = np.empty(_BUFFER_START)
+        self._i0 = self._i1 = 0
         self._coeff_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         self.counters = Counters(modeled_soc=math.nan if soc0 is None else soc0)
         self._prev: tuple[float, float, float, dict[str, float], float, float] | None = None
@@ -105,7 +110,7 @@ class LiveEstimator:
             return []  # a repeated or backwards stamp: the caller reports it; the sample is not used
         self.buf.append(s)
         self._t.append(s.t)
-        self._v.append(s.speed)
+        self._append_array(s.t, s.speed)
         half = 0.5 * self.window_s
         eps = 1e-6
         out: list[Estimate] = []
@@ -131,30 +136,54 @@ class LiveEstimator:
         while len(self.buf) > 1 and self.buf[0].t < self._last_t - half - eps:
             self.buf.popleft()
             self._t.popleft()
-            self._v.popleft()
+            self._i0 += 1
         return out
+
+    def _append_array(self, t: float, v: float) -> None:
+        """Append to the array buffers; when full, move the live part to the front (or grow)."""
+        if self._i1 == self._tb.size:
+            n = self._i1 - self._i0
+            cap = self._tb.size if 2 * n <= self._tb.size else 2 * self._tb.size
+            tb, vb = np.empty(cap), np.empty(cap)
+            tb[:n], vb[:n] = self._tb[self._i0:self._i1], self._vb[self._i0:self._i1]
+            self._tb, self._vb, self._i0, self._i1 = tb, vb, 0, n
+        self._tb[self._i1] = t
+        self._vb[self._i1] = v
+        self._i1 += 1
 
     def _fit(self, k: int) -> tuple[float, float]:
         """Smoothed speed and acceleration at buffer index k: least-squares polynomial on the window.
 
         On regular sampling this is a dot product with Savitzky-Golay coefficients (the very filter
-        the offline evaluation runs); on irregular sampling a polynomial fit on the actual times."""
-        t = np.array(self._t)
-        v = np.array(self._v)
-        half = 0.5 * self.window_s
-        tc = t[k]
-        sel = np.flatnonzero(np.abs(t - tc) <= half + 1e-6)
-        m = sel.size
+        the offline evaluation runs); on irregular sampling a polynomial fit on the actual times.
+        The window is the samples with |t - t_k| <= half (+1 µs): t is increasing, so it is one
+        slice, found by bisection and settled with that very test (50 times a second: no masks)."""
+        t = self._tb[self._i0:self._i1]
+        v = self._vb[self._i0:self._i1]
+        lim = 0.5 * self.window_s + 1e-6
+        tc = float(t[k])
+        n = t.size
+        lo = int(t.searchsorted(tc - lim))
+        while lo > 0 and abs(float(t[lo - 1]) - tc) <= lim:
+            lo -= 1
+        while lo < k and not abs(float(t[lo]) - tc) <= lim:
+            lo += 1
+        hi = max(int(t.searchsorted(tc + lim, "right")), k + 1)
+        while hi < n and abs(float(t[hi]) - tc) <= lim:
+            hi += 1
+        while hi > k + 1 and not abs(float(t[hi - 1]) - tc) <= lim:
+            hi -= 1
+        m = hi - lo
         if m <= POLY_ORDER:
             return float(v[k]), 0.0
-        x = t[sel] - tc
-        dts = np.diff(x)
-        dt = float(dts.mean())
-        if m % 2 == 1 and sel[m // 2] == k and np.all(np.abs(dts - dt) <= 1e-3 * dt):
+        x = t[lo:hi] - tc
+        dts = x[1:] - x[:-1]
+        dt = float(np.add.reduce(dts)) / (m - 1)  # what dts.mean() computes, without its Python layers
+        if m % 2 == 1 and lo + m // 2 == k and (np.abs(dts - dt) <= 1e-3 * dt).all():
             c0, c1 = self._coeffs(m, dt)
-            w = v[sel]
+            w = v[lo:hi]
             return float(c0 @ w), float(c1 @ w)
-        coef = np.polynomial.polynomial.polyfit(x, v[sel], POLY_ORDER)
+        coef = np.polynomial.polynomial.polyfit(x, v[lo:hi], POLY_ORDER)
         return float(coef[0]), float(coef[1])
 
     def _coeffs(self, m: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -171,8 +200,8 @@ class LiveEstimator:
         if edge:
             # the first window, evaluated at sample k (savgol 'interp' mode offline: a polynomial fit
             # over the first full window, evaluated at each of its points)
-            t = np.array(self._t)
-            v = np.array(self._v)
+            t = self._tb[self._i0:self._i1]
+            v = self._vb[self._i0:self._i1]
             first = t <= t[0] + self.window_s + 1e-6
             t, v = t[first], v[first]
             coef = np.polynomial.polynomial.polyfit(t - t[0], v, POLY_ORDER)

@@ -83,3 +83,39 @@ def test_implausible_saved_state_is_rejected(tmp_path):
     state.write_text("{not json")
     assert "unreadable" in est.restore(state)
     assert est.counters.modeled_energy_j == 0.0
+
+
+def test_smoothing_is_exact_on_a_polynomial_ride_with_regular_and_jittered_stamps():
+    """Speed and acceleration come from a 4th-order least-squares fit over each 2 s window (Savitzky-Golay
+    on regular stamps, a fit on the actual times otherwise): on a ride whose speed IS a 4th-order polynomial
+    of time, both must equal the polynomial and its derivative at every sample, whichever path, window
+    position or buffer compaction (6 000 samples: the array buffers fill and move a dozen times)."""
+    rng = np.random.default_rng(5)
+    n = 6_000
+    t0 = 1_767_225_600.0  # bus time as epoch seconds, as live
+    rel = 0.02 * np.arange(n)
+    jitter = np.where((np.arange(n) > n // 2) & (rng.random(n) < 0.1), rng.uniform(-4e-3, 4e-3, n), 0.0)
+    rel = rel + jitter  # the first half regular (Savitzky-Golay path), the second half not (polyfit path)
+    coef = np.array([8.0, 0.03, -2e-5, 1e-8, -1e-12])  # m/s, positive over the 120 s
+    speed = np.polynomial.polynomial.polyval(rel, coef)
+    accel = np.polynomial.polynomial.polyval(rel, np.polynomial.polynomial.polyder(coef))
+    live = LiveEstimator(Model())
+    est = [e for k in range(n) for e in live.push(LiveSample(t=t0 + rel[k], speed=float(speed[k])))]
+    assert len(est) > n - 60  # only the last half-window is pending
+    k = np.searchsorted(t0 + rel, [e.t for e in est])
+    assert np.array_equal(t0 + rel[k], [e.t for e in est])
+    assert np.max(np.abs(np.array([e.speed for e in est]) - speed[k])) < 1e-6
+    assert np.max(np.abs(np.array([e.accel for e in est]) - accel[k])) < 1e-5
+    assert live._i1 - live._i0 == len(live.buf) < 200  # the arrays hold the window, not the ride
+    # with noise the window matters: at jittered stamps, the fit over exactly |t - t_k| <= 1 s
+    noisy = speed + rng.normal(0.0, 0.3, n)
+    live = LiveEstimator(Model())
+    est = {e.t: e for k in range(n // 2, n) for e in live.push(LiveSample(t=t0 + rel[k], speed=float(noisy[k])))}
+    checked = 0
+    for k in rng.choice(np.arange(n // 2 + 100, n - 100), 40, replace=False):
+        inside = np.abs(rel - rel[k]) <= 1.0 + 1e-6
+        c = np.polynomial.polynomial.polyfit(rel[inside] - rel[k], noisy[inside], 4)
+        e = est[t0 + rel[k]]
+        assert e.speed == pytest.approx(max(c[0], 0.0), abs=1e-6) and e.accel == pytest.approx(c[1], abs=1e-5)
+        checked += 1
+    assert checked == 40
