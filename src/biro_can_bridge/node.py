@@ -33,6 +33,19 @@ from biro_ros.noderunner import run_node
 from biro_ros.params import declare
 
 SOURCES = ("socketcan", "log", "virtual", "udp_multicast")
+# Every read publishes what came since the last one, and every publication wakes each subscriber's
+# process: on a two-core computer those wake-ups, not the decoding, are most of the graph's CPU. 50 ms
+# of bus time per read (the 20 ms motor cycle came 2-3 times) halves the CPU of every node against
+# 10 ms (docs/performance.md) and adds at most 50 ms to a 10 Hz estimate that is 1 s late by design.
+POLL_PERIOD_S = 0.05
+MIN_POLL_WALL_S = 0.01  # a fast replay reads at most 100 times a second (then more bus time per read)
+
+
+def poll_wall_period(poll_period_s: float, rate: float) -> float:
+    """Wall seconds between reads: `poll_period_s` of bus time at the replay `rate` (1 live; 0 = as fast as
+    possible), but never shorter than MIN_POLL_WALL_S unless `poll_period_s` itself is."""
+    floor = min(poll_period_s, MIN_POLL_WALL_S)
+    return max(poll_period_s / rate, floor) if rate > 0 else floor
 
 
 def stamp_msg(t: float) -> Any:
@@ -153,8 +166,10 @@ class CanBridgeNode(LifecycleNode):
             "queue_depth": d(self, "queue_depth", 100, "publisher queue depth (reliable)",
                              min_value=1, max_value=10000),
             # tunable: take effect at once (the next poll, message or diagnostics array)
-            "poll_period_s": d(self, "poll_period_s", 0.01, "how often the bus is read, s",
-                               min_value=0.001, max_value=0.1, on_change=self._set_poll_period),
+            "poll_period_s": d(self, "poll_period_s", POLL_PERIOD_S, "bus time read at a time, s: live, how often "
+                               "the buses are read; replaying at rate x, every poll_period_s / x of wall time, but "
+                               f"at most every {MIN_POLL_WALL_S:g} s", min_value=0.001, max_value=0.1,
+                               on_change=self._set_poll_period),
             "diagnostics_period_s": d(self, "diagnostics_period_s", 1.0, "/diagnostics period, s",
                                       min_value=0.1, max_value=60.0,
                                       on_change=lambda v: self.diagnostics.set_period(v)),
@@ -174,7 +189,11 @@ class CanBridgeNode(LifecycleNode):
         self.p["poll_period_s"] = period_s
         if self._poll_timer is not None:
             self.destroy_timer(self._poll_timer)
-            self._poll_timer = self.create_timer(period_s, self._poll)
+            self._poll_timer = self.create_timer(self._poll_wall_s(), self._poll)
+
+    def _poll_wall_s(self) -> float:
+        """The poll timer's period (wall time) for the current parameters."""
+        return poll_wall_period(self.p["poll_period_s"], self.p["rate"] if self.replay else 1.0)
 
     # ---- lifecycle transitions --------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -210,7 +229,7 @@ class CanBridgeNode(LifecycleNode):
                           if self.replay and p["publish_clock"] else None)
         if not self.replay:  # open the buses now (a frame read while inactive is dropped, counted)
             self.dropped_inactive += len(self.rx.poll(max_frames=p["max_frames_per_poll"], timeout=0.0))
-        self._poll_timer = self.create_timer(p["poll_period_s"], self._poll)
+        self._poll_timer = self.create_timer(self._poll_wall_s(), self._poll)
         self.get_logger().info(
             f"configured: source={p['source']} channels={list(p['channels'])} log_path={p['log_path'] or '-'} "
             f"rate={p['rate']:g} dbc={self.codec.dbc_path}; buses {'open' if _source_up(source) else 'retrying'}")

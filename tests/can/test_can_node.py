@@ -300,6 +300,21 @@ def test_lifecycle_transitions_publish_only_while_active_and_keep_the_bus_open(r
         listener.destroy_node()
 
 
+def test_a_read_covers_poll_period_of_bus_time_at_any_replay_rate_up_to_100_reads_a_second() -> None:
+    """Every read wakes each subscriber, so the bridge reads poll_period_s of bus time at a time: live
+    (rate 1) every poll_period_s; a replay at rate x every poll_period_s / x of wall time, until that
+    would be more than 100 reads a second (then each read takes more bus time); as fast as possible: 100/s."""
+    from biro_can_bridge.node import MIN_POLL_WALL_S, POLL_PERIOD_S, poll_wall_period
+
+    assert MIN_POLL_WALL_S == pytest.approx(0.01)
+    for rate in (0.25, 1.0, 2.0, 4.0):
+        assert poll_wall_period(POLL_PERIOD_S, rate) * rate == pytest.approx(POLL_PERIOD_S)
+    for rate in (10.0, 20.0, 1000.0, 0.0):
+        assert poll_wall_period(POLL_PERIOD_S, rate) == pytest.approx(MIN_POLL_WALL_S)
+    assert poll_wall_period(0.002, 1.0) == pytest.approx(0.002)  # a shorter period asked for is kept
+    assert poll_wall_period(0.002, 20.0) == pytest.approx(0.002)
+
+
 def test_tunable_parameters_take_effect_and_read_only_ones_are_refused(ros_context) -> None:
     """`ros2 param set` semantics (the same on_set_parameters callbacks): frame_id and
     battery_design_capacity_ah change the next message, poll_period_s and diagnostics_period_s the

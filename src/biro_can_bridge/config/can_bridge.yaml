@@ -37,8 +37,12 @@ can_bridge:
     start_delay_s: 1.0
     # source=log: after the last frame, keep publishing diagnostics this long before exiting (s)
     end_delay_s: 0.5
-    # How often the buses are read (s, [0.001, 0.1]) and how many frames at most per read.
-    poll_period_s: 0.01
+    # Bus time read at a time (s, [0.001, 0.1]): live, how often the buses are read; replaying at
+    # rate x, every poll_period_s / x of wall time but at most 100 times a second. Each read publishes
+    # what came since the last, and each publication wakes every subscriber: 0.05 s costs the graph
+    # about half the CPU of 0.01 s (docs/performance.md), for at most 50 ms more latency.
+    # max_frames_per_poll: how many frames at most per read.
+    poll_period_s: 0.05
     max_frames_per_poll: 2000    # [1, 100000]
     # /diagnostics period (s, [0.1, 60]): per message state, rate, age, range and DLC errors;
     # bus: unknown ids, error frames, bus errors and restarts, clock jumps, log issues.
