@@ -167,6 +167,9 @@ def test_foxglove_client_gets_energy_advice_and_range_with_schemas_from_a_replay
     # the mpc node's advice along the route: a mode it knows, a horizon from the measured speed
     for a in decoded("/biro/advice", "Advice"):
         assert a.mode in ("eco", "track") and 0.0 <= a.distance_m <= length_m
-        assert len(a.horizon_speed_mps) > 1 and all(0.0 <= v < 40.0 for v in a.horizon_speed_mps)
+        assert all(0.0 <= v < 40.0 for v in a.horizon_speed_mps)
+        # a solved advice carries its horizon; a fallback (solver overran on a loaded machine) the last
+        # plan shifted, which is empty before the first solve
+        assert a.fallback or len(a.horizon_speed_mps) > 1, a
     assert "started view" in out
     assert "can_bridge configured" in out and "can_bridge active" in out  # the launcher drove its lifecycle
