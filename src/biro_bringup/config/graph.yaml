@@ -12,14 +12,18 @@ ros:
   # DDS discovery stays on this machine by default: a carsharing car is online. Widen on purpose
   # only (e.g. SUBNET to watch the car from a laptop on the same network), see docs/ros.md.
   discovery_range: LOCALHOST
+  heartbeat_period_s: 0.1             # reliable writers' heartbeat (Fast DDS profile the launcher gives its nodes;
+                                      #   Fast DDS's default 3 s left a restarted reader without data for 4-20+ s); 0 = DDS default
   # static_peers: ["192.168.1.20"]   # with discovery_range LOCALHOST: talk to these hosts only
   domain_id: null                     # null: $ROS_DOMAIN_ID or 0
 
-restart:                              # for required nodes that die
+restart:                              # for nodes that die (required or not: see required below)
   max_restarts: 3                     # within window_s; one more death stops the graph (exit 1)
   window_s: 60
-  backoff_s: 0.5                      # doubled after each restart, capped at backoff_max_s (0.5, 1, 2 s:
-  backoff_max_s: 2.0                  #   a killed node is back within 3 s; a crash loop still ends)
+  backoff_s: 0.5                      # the first death within window_s is restarted at once; then 0.5, 1 s ... doubled,
+  backoff_max_s: 2.0                  #   capped at backoff_max_s (a crash loop still ends at max_restarts)
+  standby: true                       # a warm standby per node (imports done, not in the graph): a restart is ~0.1 s of CPU
+  standby_delay_s: 5.0                #   prepared this long after the node started (not competing with the start-up)
   startup_timeout_s: 30.0             # replay: wait this long for the nodes before starting the source
   replay_start_delay_s: 3.0           # replay: the source then waits this long (DDS endpoint matching)
 
@@ -58,7 +62,7 @@ nodes:
     role: recorder                    # started only with --record DIR
   - name: mpc
     module: biro_mpc.node               # eco-driving advice on /biro/advice (docs/mpc.md)
-    required: false                     # advice is a service to the driver: the graph estimates without it
+    required: false                     # advice is a service to the driver: the graph estimates without it (restarted like the others; one that gives up leaves the graph running)
     role: route_consumer                # started only with --route ROUTE.csv, which it gets as `route`
   - name: predictor
     module: biro_predictor.node         # the ride's energy and range on biro/range (docs/predict.md)
@@ -66,12 +70,12 @@ nodes:
     #   predictor: {ros__parameters: {history: "/data/rides"}}
     ready: subscribed                   # it learns from the history before it subscribes: the replay waits
     run_state: state_file               # replay: this run's own file, never the car's
-    required: false                     # a service to the driver: the graph estimates without it
+    required: false                     # a service to the driver: the graph estimates without it (restarted like the others; one that gives up leaves the graph running)
     role: route_consumer                # started only with --route ROUTE.csv, which it gets as `route`
   - name: view
     module: biro_bringup.view           # live view: Foxglove WebSocket server (docs/view.md)
     params: view.yaml                   # host 127.0.0.1 (this machine only), port 8765
-    required: false                     # a viewer is a service: the graph estimates without it
+    required: false                     # a viewer is a service: the graph estimates without it (restarted like the others; one that gives up leaves the graph running)
     ready: subscribed                   # a replay starts once it is subscribed (the first seconds are seen too)
     role: view                          # started only with --view
   - name: bag_player
