@@ -187,7 +187,8 @@ def main() -> int:
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (timings are the machine's)")
     if args.seconds_10x > 0:
         run(10.0, args.seconds_10x, Path(args.route), grid, v, None, extra, args.battery_hz)
-    run(1.0, args.seconds_1x, Path(args.route), grid, v, args.profile, extra, args.battery_hz)
+    if args.seconds_1x > 0:
+        run(1.0, args.seconds_1x, Path(args.route), grid, v, args.profile, extra, args.battery_hz)
     return 0
 
 

@@ -132,14 +132,14 @@ def eco_saving(ride_csv: Path, out_json: Path) -> None:
     saving must not depend on how busy the machine is (a late solve would fall back to the last plan)."""
     from biro_core.commands.simulate import build_virtual_car
     from biro_core.cycles import load_cycle
-    from biro_core.mpc.advisor import ADVICE_BISECTIONS
+    from biro_core.mpc.advisor import ADVICE_BISECTIONS, ADVICE_SEARCH
     from biro_core.mpc.closedloop import LoopSettings, run_loop, summary
     from biro_core.mpc.eco import EcoSettings
     from biro_core.readers import load_ride
 
     plant = build_virtual_car(load_ride(ride_csv).vehicle or "biro", [], [])
     settings = LoopSettings(mode="eco", horizon_s=ADVICE_HORIZON_S, budget_s=OFFLINE_BUDGET_S,
-                            eco=EcoSettings(bisections=ADVICE_BISECTIONS))  # the node's planner
+                            eco=EcoSettings(bisections=ADVICE_BISECTIONS, search=ADVICE_SEARCH))  # the node's planner
     loop = run_loop(load_cycle(str(ride_csv)), plant, settings)
     out_json.write_text(json.dumps(summary(loop)) + "\n", encoding="utf-8")
 

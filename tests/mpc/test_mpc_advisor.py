@@ -53,3 +53,25 @@ def test_a_failed_solve_gives_the_last_plan_shifted(route, monkeypatch):
     later = adv.advise(5.2, 101.0, 0.8, now_s=10.4)
     assert later.fallback and later.reason == "forced" and adv.stats.failures == 1
     assert later.advised_speed_mps == pytest.approx(first.horizon_speed_mps[3])  # two steps on
+
+
+def test_the_envelope_search_plans_as_the_halving_does(route):
+    # the node's multiplier search from a warm start (the plans' lower envelope, eco.plan_speeds) against the
+    # halving it replaced, on the same states: the same advice, the distance kept at least as closely
+    from dataclasses import replace
+
+    half, env = Advisor(Model("biro"), route, budget_s=5.0), Advisor(Model("biro"), route, budget_s=5.0)
+    half.ctl.settings = replace(half.ctl.settings, search="bisect")
+    assert env.ctl.settings.search == "envelope"
+    far = []
+    for k in range(60):  # 12 s of a car a little behind the reference, advised 5 times a second
+        d, v, t = 40.0 + 1.6 * k, 7.6 + 0.3 * np.sin(0.3 * k), 0.2 * k
+        errs = []
+        for adv in (half, env):
+            a = adv.advise(v, d, 0.8, now_s=t)
+            hs, t0 = a.horizon_speed_mps, adv.reference_time(d)
+            target = float(adv.ref.distance(t0 + adv.dt * (hs.size - 1))) - d
+            errs.append((a.advised_speed_mps, abs(float(np.sum(0.5 * adv.dt * (hs[1:] + hs[:-1]))) - target)))
+        far.append(abs(errs[0][0] - errs[1][0]))
+        assert errs[1][1] <= errs[0][1] + 0.02
+    assert np.median(far) < 1e-6 and max(far) < 0.1

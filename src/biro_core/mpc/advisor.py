@@ -33,6 +33,10 @@ STEP_M = 1.0
 # the plan no longer changes (the sample ride's 1000 advices: the same speeds as with the closed loop's 16),
 # and each halving is a dynamic programme over the horizon, the largest part of an advice's CPU.
 ADVICE_BISECTIONS = 10
+# From the warm start the node finds the multiplier by the plans' lower envelope (`eco.plan_speeds`): 21 % less
+# CPU per advice than the halving; of the sample ride's 600 first advices 1 moved by more than 0.02 m/s, the
+# expected saving the same (658.8 Wh summed), and the demo's closed loop 145.565 Wh against 145.574 Wh
+ADVICE_SEARCH = "envelope"
 
 
 def route_cycle(route: RouteFile, top_speed_mps: float, step_m: float = STEP_M) -> Cycle:
@@ -161,7 +165,7 @@ class Advisor:
         self.cycle = route_cycle(route, self.phys.limits.top_speed_mps)
         self.ref = reachable(Reference(self.cycle, band_mps=band_kmh * KMH), self.phys)
         self.mode, self.dt, self.budget_s, self.horizon_s = mode, dt, budget_s, horizon_s
-        self.eco = EcoSettings(bisections=ADVICE_BISECTIONS)
+        self.eco = EcoSettings(bisections=ADVICE_BISECTIONS, search=ADVICE_SEARCH)
         self.track = TrackingWeights()
         self._soc0 = route.soc_pct / 100.0 if route.soc_pct is not None else 0.8
         if mode == "eco" and horizon_s < MIN_HORIZON_S - 1e-9:

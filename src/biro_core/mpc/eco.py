@@ -45,6 +45,7 @@ class EcoSettings:
     accel_weight: float = 100.0
     bisections: int = 16
     margin_mps: float = 0.15  # the planner keeps this far inside the band: the car is not the model
+    search: str = "bisect"  # the multiplier from a warm start: "bisect" (halving) or "envelope" (see plan_speeds)
     lam_range: tuple[float, float] = (-1500.0, 3000.0)  # J/m
 
 
@@ -84,7 +85,8 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
     costs = list(cost)  # one view per step, made once for all the multipliers
     rows = np.arange(cfg.grid)
 
-    def path(lam: float) -> tuple[np.ndarray, float]:
+    def path(lam: float) -> tuple[np.ndarray, float, float]:
+        """The optimum for multiplier λ: its speeds, its distance D and its cost C (the Lagrangian is C − λ·D)."""
         # one small argmin per step: the per-step Python work is what a solve costs (5 advices a second)
         lam_half2 = lam * half2
         value = -0.5 * lam_half2[k_n]
@@ -101,7 +103,65 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
         for k in range(k_n):
             idx[k + 1] = choice[k, idx[k]]
         speeds = nodes[np.arange(k_n + 1), idx]
-        return speeds, float(np.sum(0.5 * dt * (speeds[1:] + speeds[:-1])))
+        return (speeds, float(np.sum(0.5 * dt * (speeds[1:] + speeds[:-1]))),
+                float(np.sum(cost[np.arange(k_n), idx[:-1], idx[1:]])))
+
+    def plan_at(lam: float) -> tuple[np.ndarray, float, float, float]:
+        speeds, dist, c = path(lam)
+        return speeds, dist, lam, c
+
+    def envelope(lam0: float) -> tuple[np.ndarray, float]:
+        """The multiplier by the plans' own lines: a plan's Lagrangian C − λ·D is a line in λ and the optimum is
+        their lower envelope, so the line crossing of the nearest plan short of the distance and the nearest
+        beyond it is where a plan between them, if any, must win. Each pass finds a new plan or proves there is
+        none: the closer of the two is then the answer the halving would approach. From the last multiplier,
+        stepping out (×4) to bracket the distance first."""
+        lo_r, hi_r = cfg.lam_range
+        first = plan_at(min(max(lam0, lo_r), hi_r))
+        if abs(first[1] - distance_m) <= DIST_TOL_M:
+            return first[0], first[2]
+        short, long_ = (first, None) if first[1] < distance_m else (None, first)
+        step = LAM_BRACKET / 8.0
+        while short is None or long_ is None:  # bracket the distance
+            if long_ is None:
+                lam = min(short[2] + step, hi_r)
+                got = plan_at(lam)
+                if got[1] < distance_m:
+                    short = got
+                    if lam >= hi_r:
+                        return short[0], short[2]  # it cannot go further at any multiplier
+                else:
+                    long_ = got
+            else:
+                lam = max(long_[2] - step, lo_r)
+                got = plan_at(lam)
+                if got[1] > distance_m:
+                    long_ = got
+                    if lam <= lo_r:
+                        return long_[0], long_[2]
+                else:
+                    short = got
+            if abs(got[1] - distance_m) <= DIST_TOL_M:
+                return got[0], got[2]
+            step *= 4.0
+        for _ in range(cfg.bisections):
+            if long_[1] - short[1] <= 1e-12:
+                break
+            lam = (long_[3] - short[3]) / (long_[1] - short[1])  # C_s − λ·D_s = C_l − λ·D_l
+            if not short[2] < lam < long_[2]:
+                lam = 0.5 * (short[2] + long_[2])
+            got = plan_at(lam)
+            if abs(got[1] - distance_m) <= DIST_TOL_M:
+                return got[0], got[2]
+            ref_val = short[3] - lam * short[1]
+            if got[3] - lam * got[1] >= ref_val - 1e-9 * max(1.0, abs(ref_val)):
+                break  # no plan below the crossing: the two are all there is between them
+            if got[1] < distance_m:
+                short = got
+            else:
+                long_ = got
+        best = min((short, long_), key=lambda c: abs(c[1] - distance_m))
+        return best[0], best[2]
 
     def bisect(lo_l: float, hi_l: float) -> tuple[tuple[np.ndarray, float, float], bool, bool]:
         """Halve [lo_l, hi_l] towards the distance; the best plan seen, and whether it ever went down / up
@@ -109,7 +169,7 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
         best, down, up = None, False, False
         for _ in range(cfg.bisections):
             lam = 0.5 * (lo_l + hi_l)
-            speeds, dist = path(lam)
+            speeds, dist, _ = path(lam)
             if best is None or abs(dist - distance_m) < abs(best[1] - distance_m):
                 best = (speeds, dist, lam)
             if abs(dist - distance_m) <= DIST_TOL_M:
@@ -123,6 +183,8 @@ def plan_speeds(phys: MpcPhysics, v0: float, lo: np.ndarray, hi: np.ndarray, slo
     if lam0 is None:
         best = bisect(*cfg.lam_range)[0]
         return best[0], best[2]
+    if cfg.search == "envelope":
+        return envelope(lam0)
     # warm start: a bracket around the last step's multiplier. Its ends are checked only when the halving never
     # turned from them (the distance is monotone in λ: a midpoint short of it proves the lower end short too),
     # and a bracket that misses is widened to the full range on that side, as before
