@@ -5,7 +5,8 @@ its --quick scenario (~60 s on a loaded 2-core machine).
 
 Checked against independent truth: the ride's battery energy integrated from the log's own BMS
 frames. Every killed node is restarted and its output flows again; the dynamics node resumes its
-counters after the sanity check; every bag reads to its end and exports; the energy the dynamics
+counters after the sanity check; every bag reads to its end and exports; every restart is a hand-over
+to the node's warm standby (biro_bringup.launcher); the energy the dynamics
 node missed while down is a reported gap, and measured + gap = the ride's total (nothing lost
 silently, nothing counted twice); the bags' energy + the recorder's gap = the log's.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import random
+import re
 import sys
 from pathlib import Path
 
@@ -33,8 +35,6 @@ def _bench():
     return mod
 
 
-@pytest.mark.xfail(strict=False, reason="issue 13, open: in a whole-suite run the restarted dynamics node "
-                   "sometimes never publishes again (passes alone and in its group); cause not found yet")
 @pytest.mark.timeout(300)
 def test_kill_9_one_by_one_then_two_at_once(tmp_path: Path) -> None:
     pytest.importorskip("rclpy")
@@ -48,6 +48,10 @@ def test_kill_9_one_by_one_then_two_at_once(tmp_path: Path) -> None:
     killed = [n for f in faults for n in f.nodes]
     assert [r.node for r in run.rows] == killed
     assert run.output.count("was killed by SIGKILL; restarting in") == len(killed)
+    # each handed over to its warm standby (imports done: a restart is the node's ROS set-up), a node's
+    # first death in the window at once, its second after the back-off
+    assert run.output.count("was killed by SIGKILL; restarting in 0 s") == len(set(killed)), run.output[-3000:]
+    assert len(re.findall(r"restarted \w+ \(pid \d+, warm standby\)", run.output)) == len(killed), run.output[-3000:]
     for r in run.rows:
         assert math.isfinite(r.restarted_s), f"{r.node} never came back: {run.output[-2000:]}"
         assert r.bag_readable == "yes", r.bag_readable
