@@ -22,7 +22,7 @@ from rclpy.lifecycle import State as LifecycleState
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from biro_can_bridge import convert
+from biro_can_bridge import convert, resume
 from biro_can_bridge.codec import Codec
 from biro_can_bridge.receiver import BusSource, LogSource, MultiSource, Receiver, Sample, open_bus
 from biro_can_bridge.timeouts import default_timeouts
@@ -109,6 +109,8 @@ class CanBridgeNode(LifecycleNode):
         self._start_at = math.inf
         self._last_clock = math.nan
         self.configure_error = ""
+        self.resume: resume.ResumeWriter | None = None
+        self.resumed = ""  # "resumed the replay at line N (bus time T)", or why a resume file was not used
         try:
             self.p = self._declare_parameters()
             self.diagnostics = diag.DiagnosticsPublisher(self, self._statuses,
@@ -157,6 +159,9 @@ class CanBridgeNode(LifecycleNode):
                                "the first frame", min_value=0.0, max_value=60.0),
             "end_delay_s": d(self, "end_delay_s", 0.5, "replaying: linger this long after the last frame",
                              min_value=0.0, max_value=60.0),
+            "resume_file": d(self, "resume_file", "", "replaying: where the replay's position is kept, so a "
+                             "restarted bridge resumes it (no frame published twice); '' = start from the "
+                             "first frame (biro_can_bridge.resume)"),
             "max_frames_per_poll": d(self, "max_frames_per_poll", 2000, "frames read per poll at most",
                                      min_value=1, max_value=100000),
             "backoff_initial_s": d(self, "backoff_initial_s", 0.1, "first wait before recreating a failed bus, s",
@@ -217,6 +222,8 @@ class CanBridgeNode(LifecycleNode):
         self.types = types
         self.replay = p["source"] == "log"
         self.rx = Receiver(self.codec, source, timeouts=timeouts)
+        if self.replay and p["resume_file"]:
+            self._resume_from(p["resume_file"], source)
         self.motor = convert.MotorAssembler(side_timeout_s=1.5 * self.codec.messages["MOTOR_L"].cycle_s,
                                             pedal_timeout_s=timeouts.get("PEDALS", 0.1))
         self.last_gnss_stat: Sample | None = None
@@ -235,8 +242,28 @@ class CanBridgeNode(LifecycleNode):
             f"rate={p['rate']:g} dbc={self.codec.dbc_path}; buses {'open' if _source_up(source) else 'retrying'}")
         return TransitionCallbackReturn.SUCCESS
 
+    def _resume_from(self, path: str, source: LogSource) -> None:
+        """Set up the resume file: go on from its point when it is this log's, then keep its promise."""
+        rate = self.p["rate"]  # the promise runs 0.5 s of wall time ahead; as fast as possible: a save per read
+        self.resume = resume.ResumeWriter(path, self.p["log_path"], resume.HORIZON_S * rate if rate > 0 else 0.0)
+        point, why = resume.load(path)
+        if point is not None:
+            why = point.matches(self.p["log_path"])
+        if point is None or why:
+            if why != "no resume file":
+                self.resumed = f"resume file {path} not used: {why}; replaying from the first frame"
+                self.get_logger().warning(self.resumed)
+            return
+        source.skip_until(point.line, point.promise_raw, resume.JUMP_TOLERANCE_S)
+        self.rx.restore_clock(point.last_raw, point.offset, point.bus_time)
+        self._last_clock = point.bus_time
+        self.resume.resumed_at(point)
+        self.resumed = f"resumed the replay at line {point.line} (bus time {point.bus_time:.3f})"
+        self.get_logger().info(self.resumed)
+
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._start_at = time.monotonic() + (self.p["start_delay_s"] if self.replay else 0.0)
+        resumed = self.resumed.startswith("resumed")  # the consumers already run: no matching delay
+        self._start_at = time.monotonic() + (self.p["start_delay_s"] if self.replay and not resumed else 0.0)
         self.get_logger().info("active: publishing")
         return super().on_activate(state)
 
@@ -279,7 +306,10 @@ class CanBridgeNode(LifecycleNode):
                 self.diagnostics.publish()
                 self.finished = True
             return
-        for s in self.rx.poll(max_frames=self.p["max_frames_per_poll"], timeout=0.0):
+        samples = self.rx.poll(max_frames=self.p["max_frames_per_poll"], timeout=0.0)
+        if self.resume is not None:  # the promise first: a kill after it never publishes a frame twice
+            self.resume.before_publish([s.raw_time for s in samples], self.rx.source.line, self.rx)
+        for s in samples:
             self._publish(s)
         for ev in self.rx.take_events():
             if ev.kind in ("bus_error", "clock_jump", "log_issue", "timeout", "bus_restart"):
@@ -291,6 +321,9 @@ class CanBridgeNode(LifecycleNode):
         if self.replay and self.rx.finished:
             self.get_logger().info(f"end of log: {self.rx.frames} frames, {self.rx.samples} decoded, "
                                    f"{self.rx.log_issues} log issue(s)")
+            if self.resume is not None:  # replayed to its end: the next replay of this log starts afresh
+                resume.remove(self.resume.path)
+                self.resume = None
             if self.p["exit_at_end_of_log"]:
                 self._end_at = time.monotonic() + self.p["end_delay_s"]
 
@@ -358,7 +391,10 @@ class CanBridgeNode(LifecycleNode):
         return out
 
     def close(self) -> None:
-        """Called by run_node before destruction: release the buses."""
+        """Called by run_node before destruction: save the exact replay position (a clean stop: everything
+        read was published), release the buses."""
+        if self.resume is not None and self.rx is not None and not self.rx.finished:
+            self.resume.write(self.rx.source.line, self.rx.clock_state()[0], self.rx)
         self._release()
 
 

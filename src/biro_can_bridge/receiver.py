@@ -283,6 +283,33 @@ class LogSource:
         self._wall0: float | None = None
         self._issues_seen = 0
         self.line = 0
+        self._skip: tuple[int, float, float] | None = None  # resume: (line, promise raw time, jump tolerance)
+        self._resumed_line = -1
+        self.skipped = 0
+
+    def skip_until(self, line: int, promise_raw: float, jump_tolerance_s: float = 0.05) -> None:
+        """Resume a replay (biro_can_bridge.resume): the frames up to `line`, then those after it up to the
+        raw time `promise_raw` (until the log's clock jumps back), are read without pacing and dropped."""
+        self._skip = (line, promise_raw, jump_tolerance_s)
+        self._resumed_line = line
+
+    def _skip_frames(self) -> None:
+        line_max, promise, tol = self._skip  # type: ignore[misc]
+        prev = -math.inf
+        while True:
+            item = self._peek()
+            if item is None:
+                break
+            line, msg = item
+            ts = msg.timestamp
+            if line > line_max and not (math.isfinite(ts) and prev - tol <= ts <= promise):
+                break
+            if math.isfinite(ts):
+                prev = ts
+            self._pending = None
+            self.line = line
+            self.skipped += 1
+        self._skip = None
 
     def _peek(self) -> tuple[int, can.Message] | None:
         if self._pending is None and not self.finished:
@@ -293,6 +320,8 @@ class LogSource:
         return self._pending
 
     def recv(self, timeout: float) -> can.Message | None:
+        if self._skip is not None:
+            self._skip_frames()
         item = self._peek()
         if item is None:
             return None
@@ -320,7 +349,9 @@ class LogSource:
     def take_events(self) -> list[Event]:
         new = self.frames.issues[self._issues_seen :]
         self._issues_seen = len(self.frames.issues)
-        return [Event("log_issue", f"{self.frames.path.name}:{i.line}", i.value, i.reason) for i in new]
+        # a resumed replay: the issues of the lines it skipped were reported by the process before
+        return [Event("log_issue", f"{self.frames.path.name}:{i.line}", i.value, i.reason) for i in new
+                if i.line > self._resumed_line]
 
     def close(self) -> None:
         self.finished = True
@@ -385,6 +416,19 @@ class Receiver:
         self._offset = 0.0
         self._wall_at_last = clock()
         self._diag_bus_time = math.nan
+
+    # ---- the bus clock ---------------------------------------------------------------------------
+    def clock_state(self) -> tuple[float, float]:
+        """(last raw frame time, offset of the clock jumps so far): what a resumed replay goes on from."""
+        return (self._last_raw if self._last_raw is not None else math.nan), self._offset
+
+    def restore_clock(self, last_raw: float, offset: float, bus_time: float) -> None:
+        """Go on from a saved clock (a resumed replay): stamps continue, re-based as they were."""
+        if math.isfinite(last_raw):
+            self._last_raw = last_raw
+        self._offset = offset
+        if math.isfinite(bus_time) and bus_time > 0:
+            self.last_bus_time = bus_time
 
     # ---- one frame ---------------------------------------------------------------------------
     def _stamp(self, raw: float) -> float:

@@ -84,7 +84,9 @@ def test_log_replay_publishes_every_topic_with_bus_time(ros_context, tmp_path: P
     try:
         while not bridge.finished and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.01)
-        for _ in range(50):  # drain what is in flight
+        # drain what is in flight: everything published has arrived (a busy machine delivers late)
+        _spin_until(ex, lambda: all(len(got[f"/biro/{t}"]) >= n for t, n in bridge.published.items()), 10.0)
+        for _ in range(10):
             ex.spin_once(timeout_sec=0.01)
     finally:
         ex.shutdown()
@@ -126,6 +128,73 @@ def test_log_replay_publishes_every_topic_with_bus_time(ros_context, tmp_path: P
     assert clocks and np.all(np.diff(clocks) >= 0) and clocks[-1] == pytest.approx(stamps[-1], abs=0.01)
     names = {s.name for d in got["/diagnostics"] for s in d.status}
     assert {"can_bridge: MOTOR_L", "can_bridge: RENTAL", "can_bridge: bus"} <= names
+
+
+def test_a_killed_replay_resumes_without_publishing_a_frame_twice(ros_context, tmp_path: Path) -> None:
+    """A log replay with a resume file, its bridge gone without a word (kill -9: no close(), no last save)
+    mid-ride, a new bridge on the same file: together they publish each motor and battery message at most
+    once, in order, to the end of the log; what the first had not published by its last promise is a gap
+    of at most the promise's horizon (0.5 s of wall time: 2 s of bus time at 4x); /clock never goes back;
+    the file is removed at the end of the log, and a file for another log is not used."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from biro_can_bridge import resume
+
+    path = tmp_path / "ride.log"
+    write_ride_log(path, make_ride(8.0), {"start_utc": "2020-08-27T10:00:00Z"})
+    rfile = tmp_path / "state" / "can_bridge_resume.json"
+    got: dict[str, list] = {}
+    listener = _listener(ros_context, got)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(listener)
+
+    def start():
+        bridge = _bridge(ros_context, source="log", log_path=str(path), rate=4.0, start_delay_s=0.0, end_delay_s=0.3,
+                         queue_depth=5000, autostart=False, resume_file=str(rfile))
+        ex.add_node(bridge)
+        bridge.trigger_configure()
+        assert _spin_until(ex, lambda: all(pub.get_subscription_count() > 0 for pub in bridge.pub.values()), 20.0)
+        bridge.trigger_activate()
+        return bridge
+
+    first = start()
+    try:
+        assert _spin_until(ex, lambda: first.published.get("motor", 0) >= 150, 20.0)  # 3 s of the 8 s ride
+        assert rfile.exists() and first.resume.saves >= 1
+        ex.remove_node(first)  # killed: no close(), so no exact last save; frames in flight may be lost
+        first.destroy_node()
+        _spin_until(ex, lambda: len(got["/biro/motor"]) >= first.published["motor"], 5.0)  # in flight: may be lost
+        n_first = len(got["/biro/motor"])
+        second = start()
+        assert second.resumed.startswith("resumed the replay at line")
+        assert _spin_until(ex, lambda: second.finished, 20.0)
+        # what the second published, all of it delivered (a busy machine delivers late)
+        _spin_until(ex, lambda: len(got["/biro/motor"]) >= n_first + second.published["motor"], 10.0)
+    finally:
+        ex.shutdown()
+        listener.destroy_node()
+    assert second.exit_code == 0 and not rfile.exists()
+    for topic in ("/biro/motor", "/biro/battery"):
+        stamps = np.array([_t(m.header.stamp) for m in got[topic]])
+        assert np.all(np.diff(stamps) > 0.019), topic  # in order, none twice
+        gaps = np.diff(stamps)
+        assert gaps.max() <= resume.HORIZON_S * 4.0 + 0.1, topic
+        assert stamps[-1] == pytest.approx(stamps[0] + 8.0, abs=0.03), topic  # to the end of the log
+    assert 150 <= n_first < len(got["/biro/motor"]) < 401  # both published; 401 cycles in all, fewer: the gap
+    clocks = np.array([_t(c.clock) for c in got["/clock"]])
+    assert np.all(np.diff(clocks) >= 0)
+    # a resume file of another log is not used: the replay starts at the first frame
+    other = tmp_path / "other.log"
+    write_ride_log(other, make_ride(2.0), {"start_utc": "2020-08-27T10:00:00Z"})
+    resume.save(rfile, resume.ResumePoint(**resume.log_identity(other), line=300, promise_raw=1598522401.0,
+                                          last_raw=1598522401.0, offset=0.0, bus_time=1598522401.0))
+    third = _bridge(ros_context, source="log", log_path=str(path), autostart=False, resume_file=str(rfile))
+    try:
+        third.trigger_configure()
+        assert "not used: it is for another log" in third.resumed
+        assert third.rx.source.skipped == 0 and third.rx.source._skip is None
+    finally:
+        third.destroy_node()
 
 
 def test_live_virtual_bus_and_stale_diagnostics(ros_context) -> None:

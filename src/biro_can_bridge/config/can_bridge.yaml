@@ -37,6 +37,12 @@ can_bridge:
     start_delay_s: 1.0
     # source=log: after the last frame, keep publishing diagnostics this long before exiting (s)
     end_delay_s: 0.5
+    # source=log: a file where the replay's position is kept (biro_can_bridge.resume), so that a
+    # bridge killed mid-replay and started again resumes it: no frame is published twice, and what the
+    # killed one had not published is a gap of at most 0.5 s of wall time (rate x 0.5 s of bus time).
+    # A file for another log (path, size, modification time) is not used; it is removed at the end of
+    # the log. "" = every start replays from the first frame. Read-only.
+    resume_file: ""
     # Bus time read at a time (s, [0.001, 0.1]): live, how often the buses are read; replaying at
     # rate x, every poll_period_s / x of wall time but at most 100 times a second. Each read publishes
     # what came since the last, and each publication wakes every subscriber: 0.05 s costs the graph
