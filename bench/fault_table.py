@@ -240,15 +240,17 @@ def _bags(record: Path) -> list[Path]:
 
 
 def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.0, name: str = "",
-                 out=print) -> Run:
-    """Replay `log` through the graph, inject `faults`, and fill the table rows."""
+                 out=print, launch_section: str = "") -> Run:
+    """Replay `log` through the graph, inject `faults`, and fill the table rows. `launch_section`:
+    a `biro_launch:` override of the graph YAML (e.g. the restart policy, to compare)."""
     workdir.mkdir(parents=True, exist_ok=True)
     record = workdir / "bags"
     state = workdir / "dyn_state.json"
     params = workdir / "params.yaml"
     params.write_text(f"dynamics:\n  ros__parameters:\n    state_file: {state}\n"
                       f"    state_save_period_s: {SAVE_PERIOD_S}\n"
-                      "predictor:\n  ros__parameters:\n    state_save_period_s: 1.0\n")  # restart policy: graph.yaml's
+                      "predictor:\n  ros__parameters:\n    state_save_period_s: 1.0\n"
+                      + launch_section)  # restart policy: graph.yaml's unless launch_section says
     route = ["--route", str(make_route(log))] if any(n in ROUTE_NODES for f in faults for n in f.nodes) else []
     obs = Observer()
     run = Run()
@@ -503,6 +505,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=100.0, help="ride length, s")
     ap.add_argument("--only", help="one scenario: kill these nodes (comma-separated) at random moments")
     ap.add_argument("--scenario", help="only the scenarios of the matrix whose name contains this")
+    ap.add_argument("--no-standby", action="store_true",
+                    help="restart without the launcher's warm standbys (restart.standby false), to compare")
+    ap.add_argument("--heartbeat", type=float, help="ros.heartbeat_period_s for the run (0: Fast DDS default 3 s)")
     ap.add_argument("--md", type=Path, help="also write the table as Markdown to this file")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (bags, launcher output)")
     args = ap.parse_args(argv)
@@ -525,7 +530,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"scenario {name!r}:", flush=True)
             work = Path(tmp) / f"s{i}"
             work.mkdir(exist_ok=True)
-            run = run_scenario(log, faults, work, rate=args.rate, name=name)
+            section = ""
+            if args.no_standby or args.heartbeat is not None:
+                section = "biro_launch:\n" + ("  restart: {standby: false}\n" if args.no_standby else "") + (
+                    f"  ros: {{heartbeat_period_s: {args.heartbeat}}}\n" if args.heartbeat is not None else "")
+            run = run_scenario(log, faults, work, rate=args.rate, name=name, launch_section=section)
             (work / "launch.out").write_text(run.output)
             (work / "energy.txt").write_text("".join(f"{a:.3f} {s:.3f} {e:.1f}\n" for s, e, a in run.energy))
             rows += run.rows

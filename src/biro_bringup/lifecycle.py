@@ -47,8 +47,15 @@ def node_path(node: Any, name: str, timeout_s: float = 10.0, namespace: str = ""
         time.sleep(0.05)
 
 
-def _call(node: Any, srv_type: Any, service: str, request: Any, timeout_s: float, executor: Any = None) -> Any:
-    """One service call, spinning `executor` (or a private one for `node`) until the answer."""
+class NoAnswer(LifecycleError):
+    """A service request that got no answer in its time."""
+
+
+def _call(node: Any, srv_type: Any, service: str, request: Any, timeout_s: float, executor: Any = None,
+          retry: bool = True) -> Any:
+    """One service call, spinning `executor` (or a private one for `node`) until the answer. With
+    `retry` the request is sent again, with a growing wait, until `timeout_s` (only for requests
+    that are harmless to repeat); without, NoAnswer after `timeout_s`."""
     from rclpy.executors import SingleThreadedExecutor
 
     client = node.create_client(srv_type, service)
@@ -56,14 +63,14 @@ def _call(node: Any, srv_type: Any, service: str, request: Any, timeout_s: float
     deadline = time.monotonic() + timeout_s
     try:
         if not client.wait_for_service(timeout_sec=timeout_s):
-            raise LifecycleError(f"{service}: no such service after {timeout_s:g} s")
+            raise (LifecycleError if retry else NoAnswer)(f"{service}: no such service after {timeout_s:g} s")
         if own:
             executor = SingleThreadedExecutor(context=node.context)
             executor.add_node(node)
         # wait_for_service is true once any server of that name is in the graph; a request sent before
         # the node's own server has matched goes nowhere (or to a stale one). So ask again, with a
-        # growing wait, until the deadline; callers make a repeated request harmless.
-        attempt_s = 1.0
+        # growing wait, until the deadline.
+        attempt_s = 1.0 if retry else timeout_s
         while True:
             future = client.call_async(request)
             wait_s = min(attempt_s, max(0.0, deadline - time.monotonic()))
@@ -71,8 +78,8 @@ def _call(node: Any, srv_type: Any, service: str, request: Any, timeout_s: float
             if future.done():
                 return future.result()
             client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
-                raise LifecycleError(f"{service}: no answer within {timeout_s:g} s")
+            if not retry or time.monotonic() >= deadline:
+                raise NoAnswer(f"{service}: no answer within {timeout_s:g} s")
             attempt_s *= 2.0
     finally:
         if own and executor is not None:
@@ -101,10 +108,26 @@ def change_state(node: Any, target: str, transition: str, timeout_s: float = 10.
         constant = constant.format(STATE=get_state(node, target, timeout_s, executor).upper())
     request = ChangeState.Request()
     request.transition.id = getattr(Transition, constant)
-    if not _call(node, ChangeState, f"{target}/change_state", request, timeout_s, executor).success:
-        # a repeated request (see _call) finds the transition already made: that is success
-        if get_state(node, target, timeout_s, executor) != GOAL_STATE[transition]:
-            raise LifecycleError(f"{target}: transition '{transition}' refused")
+    # A transition is not harmless to repeat: rclpy's lifecycle node raises in its service callback on
+    # a transition its state no longer has (configure when already inactive) and never answers. So
+    # when an answer does not come, look at the state first: reached is done (the answer was lost or
+    # slow), else ask again, with a growing wait, until the deadline.
+    deadline = time.monotonic() + timeout_s
+    attempt_s = 1.0
+    while True:
+        wait_s = max(0.1, min(attempt_s, deadline - time.monotonic()))
+        try:
+            response = _call(node, ChangeState, f"{target}/change_state", request, wait_s, executor, retry=False)
+        except NoAnswer:
+            if get_state(node, target, max(1.0, deadline - time.monotonic()), executor) == GOAL_STATE[transition]:
+                return
+            if time.monotonic() >= deadline:
+                raise LifecycleError(f"{target}/change_state: no answer within {timeout_s:g} s") from None
+            attempt_s *= 2.0
+            continue
+        if response.success or get_state(node, target, timeout_s, executor) == GOAL_STATE[transition]:
+            return
+        raise LifecycleError(f"{target}: transition '{transition}' refused")
 
 
 def activate_when_ready(node: Any, name: str, wait_ready: Callable[[], Any] | None = None, *,

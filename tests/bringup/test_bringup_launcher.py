@@ -593,3 +593,62 @@ def test_temporary_folder_is_removed_at_the_end_of_a_replay_and_on_bad_input(tmp
     out, _ = p.communicate(timeout=40)
     assert p.returncode == 2, out
     assert not list(tmpdir.glob("biro-launch-*")), out
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_a_transition_whose_answer_is_late_is_not_asked_again_into_a_refusal(ros_context) -> None:
+    """A lifecycle node slow to answer configure (its buses take 1.5 s to open, as under load) has made
+    the transition when the launcher asks again; rclpy's lifecycle node raises on a configure from
+    inactive and never answers it, so a blind re-send waited out the whole deadline ("no answer within
+    30 s", a replay whose bridge was never activated). The launcher looks at the state first."""
+    import threading as _threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.lifecycle import Node as LifecycleNode
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    from biro_bringup import lifecycle
+
+    class Slow(LifecycleNode):
+        configures = 0
+
+        def on_configure(self, state):
+            type(self).configures += 1
+            time.sleep(1.5)
+            return TransitionCallbackReturn.SUCCESS
+
+    slow = Slow("slow_bridge", context=ros_context)
+    caller = __import__("rclpy").create_node("launcher_side", context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(slow)
+    stop = _threading.Event()
+
+    def spin() -> None:  # as run_node: a raising callback (an invalid transition) does not stop the node
+        while not stop.is_set():
+            try:
+                ex.spin_once(timeout_sec=0.05)
+            except Exception:
+                pass
+
+    spinner = _threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    try:
+        target = lifecycle.node_path(caller, "slow_bridge", 10.0)
+        t0 = time.monotonic()
+        lifecycle.change_state(caller, target, "configure", timeout_s=20.0)
+        assert time.monotonic() - t0 < 10.0  # not the whole deadline
+        assert lifecycle.get_state(caller, target) == "inactive" and Slow.configures == 1
+        lifecycle.change_state(caller, target, "activate", timeout_s=20.0)
+        assert lifecycle.get_state(caller, target) == "active"
+        t0 = time.monotonic()
+        with pytest.raises(lifecycle.LifecycleError, match="no answer|refused"):
+            lifecycle.change_state(caller, target, "cleanup", timeout_s=5.0)  # not from active: an error, not a hang
+        assert time.monotonic() - t0 < 15.0
+        assert lifecycle.get_state(caller, target) == "active"
+    finally:
+        stop.set()
+        spinner.join(timeout=5)
+        ex.shutdown()
+        slow.destroy_node()
+        caller.destroy_node()
