@@ -8,8 +8,12 @@ odometer). With a route (parameter `route`, given by `biro launch --route`)
 it publishes Advice at `rate_hz` of bus time (so a 10x replay still gives `rate_hz` advices per ride
 second); without one it publishes none and says so on /diagnostics. /diagnostics (1 Hz, steady clock):
 solve time (median, p99), failures (solver gave no plan within `budget_ms`: the last plan shifted was
-published instead), advices skipped because the node ran behind the bus (`catch_up_periods`: a replay faster
-than the CPU; the last plan shifted, flagged as a fallback, until it has caught up), no route.
+published instead), advices skipped because the node ran behind the bus (`catch_up_periods` advice periods and
+`catch_up_wall_s` of wall time: a replay faster than the CPU; the last plan shifted, flagged as a fallback, until
+it has caught up), no route. The controller's parameters (mode, horizon, band, cost weights) are tunable at
+runtime; what the physics and the reference are built from (profile, route, dt) is read-only (docs/mpc.md).
+Both subscriptions take raw messages: the motor frame's stamp and speed come from its bytes, the battery message
+is decoded only at an advice.
 """
 
 from __future__ import annotations
