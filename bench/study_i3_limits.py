@@ -122,7 +122,7 @@ def rank(rides, model: Model) -> None:
         joint = diagnose_rides(group, model, names=[REGEN, "aux_load", "extra_mass"])
         table(f"1a. `biro fit … --rank` over the {tag} (profile bmw_i3)",
               ["candidate", "significant", "params", "ΔBIC", "held-out gain", "rides better held out",
-               "median error before → after %", "reason"],
+               "median error, at the default start → fitted %", "reason"],
               [[c.effect, c.significant, ", ".join(f"{k}={v:.5g}" for k, v in c.params.items()), f"{c.delta_bic:.0f}",
                 f"{100 * c.heldout_gain:.1f} %", f"{c.rides_improved_heldout}/{c.rides_judged}",
                 f"{np.median(list(c.energy_error_pct_before.values())):+.1f} → "

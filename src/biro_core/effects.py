@@ -350,9 +350,11 @@ class ColdRegenLimit(Effect):
     name = "cold_regen_limit"
     summary = "recuperated power at the motor shaft ≤ k·max(0, T_cell − T_0): the BMS's charge limit when cold"
     params = (
-        Param("w_per_kelvin", "W/K", 2000.0, 100.0, 20000.0, "k: allowed recuperation power per kelvin above T_0"),
-        Param("zero_temp_k", "K", 263.15, 233.15, 293.15, "T_0: cell temperature at which recuperation stops"),
+        Param("w_per_kelvin", "W/K", 1000.0, 100.0, 20000.0, "k: allowed recuperation power per kelvin above T_0"),
+        Param("zero_temp_k", "K", 268.15, 233.15, 293.15, "T_0: cell temperature at which recuperation stops"),
     )
+    # the defaults bind (10 kW at 5 °C, 30 kW at 25 °C) on purpose: a fit or diagnosis starts there, and a cap
+    # above every braking power of a ride has no gradient to leave it by
     needs = ("battery_temp",)
 
     def regen_power_limit_w(self, p, st, ops):

@@ -61,7 +61,7 @@ BASE = {
 }
 
 
-def brake_ride(seed: int = 3, noise_w: float = 200.0):
+def brake_ride(seed: int = 3, noise_w: float = 200.0, cap_truth: dict[str, float] = CAP_TRUTH):
     """Cycles of cosine speed-ups to 20 m/s and braking to rest, the pack warming from 0 to 25 °C; the power is
     written here from the physics (numpy), not by the catalog."""
     rng = np.random.default_rng(seed)
@@ -79,7 +79,7 @@ def brake_ride(seed: int = 3, noise_w: float = 200.0):
     v, a = ride.inputs.speed, ride.inputs.accel
     mass = PROFILE.vehicle["mass_kg"] + 80.0
     force = 1.07 * mass * a + mass * 9.81 * 0.011 + 0.5 * 1.2 * 0.29 * 2.38 * v * v
-    cap = CAP_TRUTH["w_per_kelvin"] * np.maximum(0.0, temp_c + ZERO_C - CAP_TRUTH["zero_temp_k"])
+    cap = cap_truth["w_per_kelvin"] * np.maximum(0.0, temp_c + ZERO_C - cap_truth["zero_temp_k"])
     limit = np.minimum(3500.0, cap / np.maximum(v, 0.5))
     motor = np.where(force > 0, force, np.maximum(force, -limit))
     p_mech = motor * v
@@ -176,3 +176,18 @@ def test_the_same_effects_on_numpy_floats_and_casadi() -> None:
         assert p_ca == pytest.approx(model.point(s_sc, 80.0, SCALAR).terminal_power, rel=1e-9)
         assert r_ca == pytest.approx(r0 * np.exp(3000.0 * (1 / temp - 1 / 298.15)), rel=1e-9)
         assert model.internal_resistance(s_sc, SCALAR) == pytest.approx(r_ca, rel=1e-9)
+
+
+def test_diagnosis_names_the_cold_regen_limit_on_a_cold_ride() -> None:
+    """`biro diagnose` from the catalog's default start: the capped ride names cold_regen_limit first and gets
+    its values back; the same ride without the cap (its power written without it) names nothing."""
+    from biro_core.diagnose import diagnose
+
+    plain = Model(PROFILE, list(BASE), BASE)
+    capped = diagnose(brake_ride(), plain)
+    sig = [c for c in capped.candidates if c.significant]
+    assert sig and sig[0].effect == "cold_regen_limit", [(c.effect, c.reason) for c in capped.candidates]
+    assert abs(sig[0].params["w_per_kelvin"] - CAP_TRUTH["w_per_kelvin"]) < 0.05 * CAP_TRUTH["w_per_kelvin"]
+    assert abs(sig[0].params["zero_temp_k"] - CAP_TRUTH["zero_temp_k"]) < 1.5
+    free = diagnose(brake_ride(cap_truth={"w_per_kelvin": 1e9, "zero_temp_k": 268.15}), plain)  # no braking reaches it
+    assert not any(c.significant for c in free.candidates if c.effect == "cold_regen_limit")
