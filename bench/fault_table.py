@@ -199,7 +199,7 @@ class Observer:
         self.node = rclpy.create_node("fault_observer", context=self.ctx)
         self.ride_t = math.nan  # last /clock, s
         self.arrivals: dict[str, list[float]] = {n: [] for n in STREAMS}
-        self.energy: list[tuple[float, float]] = []  # (stamp s, measured J) of every estimate
+        self.energy: list[tuple[float, float, float, float]] = []  # (stamp s, measured J, arrival, measured W)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
         types = {"/biro/energy": EnergyEstimate, "/biro/elevation": ElevationEstimate, "/biro/motor": MotorState}
@@ -222,7 +222,7 @@ class Observer:
         self.arrivals[node].append(time.monotonic())
         if node == "dynamics":
             self.energy.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.measured_energy_j,
-                                self.arrivals[node][-1]))
+                                self.arrivals[node][-1], m.measured_power_w))
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -331,16 +331,22 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                 row.state = _short_state(row.state)
                 # The gap: from the ride time of the state the node restores (its file at the kill;
                 # the counters since its last save die with it) to its first estimate after the restart
-                # (a restored state rejected by the sanity check: the whole ride before is a gap).
-                new = [e for e in energy if e[2] > t_kill + 0.2]
+                # with a measured power (a restored state rejected by the sanity check: the whole ride
+                # before is a gap). Estimates without battery data (its subscription not matched yet, or
+                # its samples not paired) count no measured energy: that stretch is part of the gap.
+                after = [e for e in energy if e[2] > t_kill + 0.2]
+                new = [e for e in after if math.isfinite(e[3])] or after
                 restored = row.state.startswith("yes")
                 a = float(saved["t_last"]) if restored and saved else float(t_bus[0])
                 if new:
                     b = new[0][0]
                     dyn_gaps.append((a, b))
                     row.gap_wh = energy_wh(t_bus, p_bus, a, b)
+                    blind = b - after[0][0]
+                    blind_text = f", {blind:.1f} s of it estimated without battery data" if blind > 0 else ""
                     row.note = (f"not counted: ride {a - ride0:.1f}-{b - ride0:.1f} s (saved state to first estimate "
-                                f"after the restart; ride clock at the kill {f.at_s:.1f} s)")
+                                f"with measured power after the restart{blind_text}; ride clock at the kill "
+                                f"{f.at_s:.1f} s)")
             elif n == "recorder":
                 row.state = "previous bag repaired/closed" if all_readable else "previous bag unreadable"
                 k = _bag_gap(run.bags, bag_starts, ride0 + f.at_s)
@@ -536,7 +542,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"  ros: {{heartbeat_period_s: {args.heartbeat}}}\n" if args.heartbeat is not None else "")
             run = run_scenario(log, faults, work, rate=args.rate, name=name, launch_section=section)
             (work / "launch.out").write_text(run.output)
-            (work / "energy.txt").write_text("".join(f"{a:.3f} {s:.3f} {e:.1f}\n" for s, e, a in run.energy))
+            (work / "energy.txt").write_text("".join(f"{a:.3f} {s:.3f} {e:.1f} {w:.1f}\n" for s, e, a, w in run.energy))
             rows += run.rows
             checks.append(f"{name}: launcher exit {run.launcher_rc}; measured {run.measured_wh:.2f} Wh + "
                           f"dynamics gaps = {run.accounted_wh:.2f} Wh vs ride total {run.total_wh:.2f} Wh "

@@ -476,7 +476,8 @@ class Child:
 
 
 class Supervisor:
-    """Starts the planned nodes, restarts required ones that die, stops all on request."""
+    """Starts the planned nodes, restarts the ones that die (a required one that gives up stops the
+    graph), keeps a warm standby per node for a fast restart, stops all on request."""
 
     def __init__(self, config: GraphConfig, specs: Sequence[NodeSpec], env: dict[str, str],
                  out: Callable[[str], None] | None = None, diagnostics: Any = None,
