@@ -200,6 +200,7 @@ class Observer:
         self.ride_t = math.nan  # last /clock, s
         self.arrivals: dict[str, list[float]] = {n: [] for n in STREAMS}
         self.energy: list[tuple[float, float, float, float]] = []  # (stamp s, measured J, arrival, measured W)
+        self.motor: list[tuple[float, float]] = []  # (arrival, stamp s) of every /biro/motor (the bridge's output)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
         types = {"/biro/energy": EnergyEstimate, "/biro/elevation": ElevationEstimate, "/biro/motor": MotorState}
@@ -220,6 +221,8 @@ class Observer:
 
     def _on(self, node: str, m) -> None:
         self.arrivals[node].append(time.monotonic())
+        if node == "can_bridge":
+            self.motor.append((self.arrivals[node][-1], m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec))
         if node == "dynamics":
             self.energy.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.measured_energy_j,
                                 self.arrivals[node][-1], m.measured_power_w))
@@ -358,6 +361,20 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                 row.state = "no persisted state (re-converges from the DEM / GNSS)"
                 row.gap_wh = 0.0
                 row.note = "energy counting goes on (slope held, then flat road assumed)"
+            elif n == "can_bridge":
+                # a resumed replay (biro_can_bridge.resume): the bus time it did not publish is the gap; the
+                # estimates and the bag bridge it (trapezoid), so it is shown, not added to their accounting
+                lines_b = [ln for ln in run.output.splitlines() if "[can_bridge]" in ln and (
+                    "resumed the replay" in ln or "not used" in ln)]
+                n_bridge = sum(1 for r in run.rows if r.node == "can_bridge")
+                row.state = ("yes: " + lines_b[n_bridge].split("]: ", 1)[-1]) if len(lines_b) > n_bridge \
+                    else "(no resume line)"
+                before = [st for arr, st in obs.motor if arr <= t_kill]
+                later = [st for arr, st in obs.motor if arr > t_kill + 0.2]
+                if before and later:
+                    row.gap_wh = energy_wh(t_bus, p_bus, max(before), min(later))
+                    row.note = (f"not replayed: ride {max(before) - ride0:.1f}-{min(later) - ride0:.1f} s (no frame "
+                                f"twice: {_dupes(obs.motor)} repeated /biro/motor stamps)")
             elif n == "predictor":
                 n_pred += 1  # its learned state (the filter) after its own sanity check (predict.live.LiveFeed.restore)
                 lines_p = restore_lines["predictor"]
@@ -390,6 +407,12 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                                      max(b for _a, b in bag_starts.values()))
     run.bag_accounted_wh = run.bag_wh + sum(energy_wh(t_bus, p_bus, a, b) for a, b in rec_gaps)
     return run
+
+
+def _dupes(motor: list[tuple[float, float]]) -> int:
+    """/biro/motor stamps seen more than once (a replay resumed twice over the same stretch would repeat them)."""
+    stamps = [st for _arr, st in motor]
+    return len(stamps) - len(set(stamps))
 
 
 def _short_state(line: str) -> str:
@@ -500,6 +523,7 @@ def scenarios(rng: random.Random, duration_s: float, quick: bool) -> list[tuple[
         ("state corrupted while down", [Fault(m3[0], ("dynamics",), corrupt_state=True),
                                         Fault(m3[1], ("dynamics", "recorder"))]),
         ("with a route", [Fault(m2[0], ("predictor",)), Fault(m2[1], ("mpc",)), Fault(m2[2], ("mpc", "predictor"))]),
+        ("the replay source", [Fault(m3[0], ("can_bridge",)), Fault(m3[1], ("can_bridge", "dynamics"))]),
     ]
 
 

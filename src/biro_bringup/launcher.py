@@ -55,6 +55,9 @@ DEFAULT_GRAPH = CONFIG_DIR / "graph.yaml"
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 ROLES = ("", "can_source", "bag_source", "recorder", "route_consumer", "view")
 LAUNCH_SECTION = "biro_launch"  # section of a --params file that overrides the graph YAML
+# Replay sources that can resume a replay (the graph's `resume:` wins): the CAN bridge keeps its position
+# in `resume_file` (biro_can_bridge.resume), so restarted it publishes no frame twice.
+RESUME_PARAMS = {"biro_can_bridge.node": "resume_file"}
 
 
 @dataclass
@@ -72,6 +75,7 @@ class NodeSpec:
     run_state: str = ""  # parameter naming the node's state file; a replay sets it to a file of its own run
     namespace: str = ""  # "" (the root, /) or "car2": the node runs as /car2/NAME
     lifecycle: bool = False  # a managed node: the launcher drives configure/activate (autostart false)
+    resume: str = ""  # replay source: parameter naming its resume file; with it a killed source resumes the replay
 
     def command(self, python: str = sys.executable) -> list[str]:
         cmd = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
@@ -198,7 +202,7 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         if not isinstance(raw, dict):
             raise BiroInputError(f"{where}: must be a mapping with name and module")
         bad = set(raw) - {"name", "module", "params", "remaps", "required", "role", "parameters", "ready",
-                          "run_state", "lifecycle"}
+                          "run_state", "lifecycle", "resume"}
         if bad:
             raise BiroInputError(f"{where}: unknown key(s) {sorted(bad)}")
         name, module = raw.get("name"), raw.get("module")
@@ -235,9 +239,13 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         run_state = raw.get("run_state", "") or ""
         if not isinstance(run_state, str) or run_state and not run_state.isidentifier():
             raise BiroInputError(f"{where}: 'run_state' must be a parameter name, got {run_state!r}")
+        resume_param = raw.get("resume", RESUME_PARAMS.get(str(module), "")) or ""
+        if not isinstance(resume_param, str) or resume_param and not resume_param.isidentifier():
+            raise BiroInputError(f"{where}: 'resume' must be a parameter name, got {resume_param!r}")
         nodes.append(NodeSpec(name=name, module=module, params=files, remaps={str(k): str(v) for k, v in
                               remaps.items()}, overrides=dict(overrides), required=bool(raw.get("required", True)),
-                              role=role, ready=ready, run_state=run_state, lifecycle=lifecycle_node))
+                              role=role, ready=ready, run_state=run_state, lifecycle=lifecycle_node,
+                              resume=resume_param))
     return GraphConfig(
         nodes=nodes, discovery_range=rng, static_peers=[str(p) for p in peers], domain_id=domain,
         heartbeat_period_s=heartbeat, max_restarts=int(_num(restart, "max_restarts", 3, f"{path}: restart")),
@@ -366,6 +374,8 @@ def plan(
             if mode == "log":
                 s.overrides.update(source="log", log_path=str(replay_path), rate=float(rate),
                                    start_delay_s=config.replay_start_delay_s)
+                if s.resume and state_dir is not None:  # this run's own file (removed by launch() at a fresh start)
+                    s.overrides[s.resume] = str(Path(state_dir).resolve() / f"{s.name}_resume.json")
         elif s.role == "view":
             if not view:
                 continue  # the live view server runs only with --view
@@ -520,8 +530,13 @@ class Supervisor:
             c.standby_due = time.monotonic() + self.config.standby_delay_s
 
     def _restartable(self, c: Child) -> bool:
-        """Every node but a replay source (restarted, it would replay the ride again from its start)."""
-        return not (c.spec.role in ("can_source", "bag_source") and self._replaying(c))
+        """Every node but a replay source that cannot resume (restarted, it would replay the ride again
+        from its start: duplicates in the bag)."""
+        return not (c.spec.role in ("can_source", "bag_source") and self._replaying(c)) or self._resumable(c)
+
+    @staticmethod
+    def _resumable(c: Child) -> bool:
+        return bool(c.spec.resume and c.spec.overrides.get(c.spec.resume))
 
     def _spawn_standby(self, c: Child) -> None:
         """A warm standby: the node's process with its imports done, waiting on stdin (noderunner)."""
@@ -634,7 +649,7 @@ class Supervisor:
                 self.report(f"{c.spec.name} finished the replay; stopping the graph in {self.config.drain_s:g} s")
                 return False
             why = _describe_exit(code)
-            if c.spec.role in ("can_source", "bag_source") and self._replaying(c):
+            if c.spec.role in ("can_source", "bag_source") and self._replaying(c) and not self._resumable(c):
                 # Restarting would replay the ride again from its start (duplicates in the bag).
                 c.state = "failed"
                 self.exit_code = 1
@@ -938,8 +953,12 @@ def launch(
             if spec.run_state and spec.run_state in _explicit_params(override_file, spec.name, spec.namespace):
                 spec.overrides.pop(spec.run_state, None)
             spec.params = [namespaced_params_file(f, spec.namespace, workdir) for f in spec.params]
-        if state_dir is not None and any(s.run_state and s.run_state in s.overrides for s in specs):
+        if state_dir is not None and any(s.run_state and s.run_state in s.overrides or s.resume and s.resume in
+                                         s.overrides for s in specs):
             Path(state_dir).mkdir(parents=True, exist_ok=True)
+        for spec in specs:  # a fresh replay starts at the log's start, whatever an interrupted earlier run left
+            if spec.resume and spec.resume in spec.overrides:
+                Path(spec.overrides[spec.resume]).unlink(missing_ok=True)
         log_dir = Path(os.environ["ROS_LOG_DIR"]) if os.environ.get("ROS_LOG_DIR") else (
             Path(record) / "log" if record else workdir / "log")
         log_dir.mkdir(parents=True, exist_ok=True)

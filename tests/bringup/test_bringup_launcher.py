@@ -139,6 +139,46 @@ def test_replay_state_is_the_runs_own_and_live_state_the_cars(tmp_path: Path) ->
         load_graph(g)
 
 
+def test_a_log_replay_gives_the_bridge_a_resume_file_of_its_own_run(tmp_path: Path) -> None:
+    """A bridge killed during a log replay resumes from its resume file (biro_can_bridge.resume): the
+    file is the run's own; a bag replay (the player cannot resume) and a live graph get none."""
+    log = tmp_path / "ride.log"
+    log.write_text("(0.0) can0 100#00\n")
+    cfg = load_graph()
+    assert {n.name: n.resume for n in cfg.nodes}["can_bridge"] == "resume_file"
+    by = {s.name: s for s in plan(cfg, replay=log, state_dir=tmp_path / "st", available=lambda m: True,
+                                  warn=lambda t: None)}
+    assert by["can_bridge"].overrides["resume_file"] == str((tmp_path / "st" / "can_bridge_resume.json").resolve())
+    live = {s.name: s for s in plan(cfg, state_dir=tmp_path / "st", available=lambda m: True, warn=lambda t: None)}
+    assert "resume_file" not in live["can_bridge"].overrides
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    bag = {s.name: s for s in plan(cfg, replay=tmp_path / "bag", state_dir=tmp_path / "st",
+                                   available=lambda m: True, warn=lambda t: None)}
+    assert not any(s.resume and s.resume in s.overrides for s in bag.values())
+    with pytest.raises(BiroInputError, match="resume"):
+        load_graph(_graph(tmp_path, [{"name": "a", "module": TEST_NODE, "resume": "not a name"}]))
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_a_resumable_replay_source_that_dies_is_restarted(tmp_path: Path) -> None:
+    """A source that keeps a resume file is restarted in a replay (it goes on where it was), under the
+    same crash-loop guard as every node."""
+    marker = tmp_path / "m"
+    log = tmp_path / "ride.log"
+    log.write_text("(0.000000) can0 100#00\n")
+    src = {**_talker("source", marker, role="can_source", exit_after_s=0.5, exit_code=5), "resume": "resume_file"}
+    g = _graph(tmp_path, [src, _talker("other", marker)],
+               restart={"max_restarts": 1, "window_s": 60, "backoff_s": 0.2, "backoff_max_s": 1.0})
+    p = subprocess.run([sys.executable, "-m", "biro_core.cli", "launch", "--graph", str(g), "--replay", str(log),
+                        "--record", str(tmp_path / "rec")], capture_output=True, text=True, timeout=50)
+    out = p.stdout + p.stderr
+    assert "source exited with code 5; restarting in 0 s (restart 1/1" in out, out
+    assert len(_pids(marker, "source")) == 2, out  # then the crash loop guard: giving up, the graph stops
+    assert p.returncode == 1 and "giving up" in out, out
+
+
 def test_a_state_file_named_in_params_is_kept(tmp_path: Path) -> None:
     from biro_bringup.launcher import _explicit_params, split_params_file
 
