@@ -1,16 +1,23 @@
-"""CPU and memory of each node (issue 13 item 6): a replayed ride through `biro launch --record`,
-every node's CPU time and RSS sampled from /proc (psutil) while it runs. Prints, per node and
-rate, the CPU % of one core and the RSS growth, against the aims: <= 5 % of a core at 1x, and
-<= 5 MB RSS growth over a one-hour ride at 10x.
+"""CPU and memory of each node (issue 13 item 6): a replayed ride through `biro launch --record --route`,
+every node's CPU time and RSS sampled from /proc (psutil) while it runs. Prints, per node and rate, the
+CPU % of one core and the RSS growth, against the aims: <= 5 % of a core at 1x (the mpc node: 10 %,
+issue 10), and <= 5 MB RSS growth over a one-hour ride at 10x.
 
     .venv/bin/python bench/bench_nodes.py                  # 1x over 60 s of ride, 10x over 600 s (~2.5 min)
     .venv/bin/python bench/bench_nodes.py --ride-1x 300 --ride-10x 3600   # the full hour (~11 min)
+
+The ride is simulated (bench/fault_table.make_ride_log: 6..14 m/s, no long stop) and its route file
+(contract section 8) made from it as a planner would know it (biro_core.routefile.route_from_ride, a
+15 m/s speed limit), so the mpc and predictor nodes run as in `make demo` (`--route ''`: without them).
 
 CPU %: CPU seconds (user + system, the node's process) / wall seconds of the replay, from the
 first to the last frame (start-up excluded: the node's imports are not its steady load).
 RSS growth: RSS at the end minus RSS once the first 20 % of the ride is through (warm-up: caches,
 queues at their depth), extrapolated linearly to a one-hour ride, which is what a shorter run can
 say (a leak that is not linear would be missed: run the full hour for the record).
+The machine's load average is printed before and after each replay: other processes competing for
+the cores make every figure higher (cold caches, more wake-ups per message), so compare runs made in
+the same conditions (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -26,7 +33,12 @@ import time
 from pathlib import Path
 
 CPU_AIM_PCT = 5.0
+CPU_AIMS_PCT = {"mpc": 10.0}  # issue 10: the eco-driving MPC may take 10 % of a core at 1x
 RSS_AIM_MB = 5.0
+# the launcher's children, by the module each runs (`python -m MODULE`)
+NODES = {"can_bridge": "biro_can_bridge.node", "elevation": "biro_elevation.node", "dynamics": "biro_dynamics.node",
+         "recorder": "biro_bringup.recorder", "mpc": "biro_mpc.node", "predictor": "biro_predictor.node"}
+ROUTE_SPEED_LIMIT_MPS = 15.0
 HERE = Path(__file__).resolve().parent
 
 
@@ -38,15 +50,40 @@ def _fault_table():
     return mod
 
 
-def measure(log: Path, rate: float, ride_s: float, work: Path) -> dict[str, dict[str, float]]:
+def make_route(log: Path) -> Path:
+    """The route file of the simulated ride `log` (its CSV beside it), with a speed limit over the whole of it."""
+    import numpy as np
+
+    from biro_core.routefile import route_from_ride, write_route
+    from biro_core.telemetry import read_telemetry
+
+    out = log.with_suffix(".route.csv")
+    if not out.exists():
+        route = route_from_ride(read_telemetry(log.with_suffix(".csv")), step_m=5.0, stops=True)
+        route.columns["speed_limit_mps"] = np.full(route.distance_m.size, ROUTE_SPEED_LIMIT_MPS)
+        write_route(out, route)
+    return out
+
+
+def node_pid(launcher: int, node: str) -> int | None:
+    """The pid of the launcher's child running `node` (None while it is not started)."""
+    for pid, cmd in _fault_table()._children(launcher).items():
+        if f" -m {NODES[node]} " in f" {cmd} ":
+            return pid
+    return None
+
+
+def measure(log: Path, rate: float, ride_s: float, work: Path,
+            route: Path | None = None) -> dict[str, dict[str, float]]:
     """Replay `log` at `rate`; per node: cpu_pct (of one core), rss_start_mb, rss_end_mb, growth_mb."""
     import psutil
 
-    ft = _fault_table()
     record = work / f"bags_{rate:g}"
-    proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate",
-                             str(rate), "--record", str(record)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    cmd = [sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate", str(rate), "--record",
+           str(record)]
+    if route is not None:
+        cmd += ["--route", str(route)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
     reader.start()
@@ -60,9 +97,9 @@ def measure(log: Path, rate: float, ride_s: float, work: Path) -> dict[str, dict
         time.sleep(0.25)
         if t_replay is None and any("can_bridge" in ln and "publishing" in ln for ln in lines):
             t_replay = time.monotonic()
-        for node in ft.MODULES:
+        for node in NODES:
             if node not in procs:
-                pid = ft._node_pid(proc.pid, node)
+                pid = node_pid(proc.pid, node)
                 if pid:
                     procs[node] = psutil.Process(pid)
             p = procs.get(node)
@@ -94,33 +131,46 @@ def measure(log: Path, rate: float, ride_s: float, work: Path) -> dict[str, dict
     return out
 
 
+def _load() -> str:
+    return " / ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ride-1x", type=float, default=60.0, help="ride seconds replayed at 1x")
     ap.add_argument("--ride-10x", type=float, default=600.0, help="ride seconds replayed at 10x")
+    ap.add_argument("--route", default=None, help="route file ('' = none: no mpc advice, no range prediction); "
+                    "default: the simulated ride's own")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(HERE.parent / "tests"))
     import conftest  # noqa: F401 - a ROS domain of our own (flock), LOCALHOST, a temp log dir
 
     ft = _fault_table()
-    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (CPU % is CPU time, "
-          "not a share of a busy machine)")
+    print(f"load average before: {_load()} on {os.cpu_count()} cores (CPU % is CPU time, not a share of a busy "
+          "machine)", flush=True)
     rows = []
+    loads = []
     with tempfile.TemporaryDirectory(prefix="biro-bench-nodes-") as tmp:
         for rate, ride_s in ((1.0, args.ride_1x), (10.0, args.ride_10x)):
             log = ft.make_ride_log(Path(tmp), ride_s)
-            res = measure(log, rate, ride_s, Path(tmp))
-            for node, r in sorted(res.items()):
-                rows.append((rate, ride_s, node, r))
+            route = make_route(log) if args.route is None else (Path(args.route) if args.route else None)
+            before = _load()
+            res = measure(log, rate, ride_s, Path(tmp), route)
+            loads.append(f"{rate:g}x: load {before} before, {_load()} after")
+            for node in NODES:
+                if node in res:
+                    rows.append((rate, ride_s, node, res[node]))
     print(f"{'node':<11} {'rate':>4} {'ride s':>7} {'CPU % core':>10} {'aim':>5} {'ratio':>6}   "
           f"{'RSS MB':>7} {'growth MB':>9} {'per ride h':>10} {'aim':>5} {'ratio':>6}")
     for rate, ride_s, node, r in rows:
-        cpu_aim = CPU_AIM_PCT if rate == 1.0 else CPU_AIM_PCT * rate
+        cpu_aim = CPU_AIMS_PCT.get(node, CPU_AIM_PCT) * rate
         print(f"{node:<11} {rate:>3g}x {ride_s:>7.0f} {r['cpu_pct']:>10.1f} {cpu_aim:>5.0f} "
               f"{r['cpu_pct'] / cpu_aim:>6.2f}   {r['rss_end_mb']:>7.1f} {r['growth_mb']:>9.2f} "
               f"{r['growth_per_hour_mb']:>10.2f} {RSS_AIM_MB:>5.0f} {r['growth_per_hour_mb'] / RSS_AIM_MB:>6.2f}")
-    print("aims: CPU <= 5 % of one core at 1x (10x: shown against 10 x 5 %, i.e. the same work per ride second); "
-          "RSS growth <= 5 MB per one-hour ride at 10x (extrapolated linearly from the run's last 80 %)")
+    print("aims: CPU <= 5 % of one core at 1x, the mpc 10 % (10x: shown against 10 x the aim, i.e. the same work "
+          "per ride second); RSS growth <= 5 MB per one-hour ride at 10x (extrapolated linearly from the run's "
+          "last 80 %)")
+    print("load average (1, 5, 15 min) on", os.cpu_count(), "cores:", "; ".join(loads))
     return 0
 
 
