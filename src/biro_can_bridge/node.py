@@ -33,6 +33,7 @@ from biro_ros.noderunner import run_node
 from biro_ros.params import declare
 
 SOURCES = ("socketcan", "log", "virtual", "udp_multicast")
+RESUME_AWAIT_TOPICS = ("motor", "battery")  # a resumed replay waits for a subscriber on each (the graph's consumers)
 # Every read publishes what came since the last one, and every publication wakes each subscriber's
 # process: on a two-core computer those wake-ups, not the decoding, are most of the graph's CPU. 50 ms
 # of bus time per read (the 20 ms motor cycle came 2-3 times) halves the CPU of every node against
@@ -107,6 +108,7 @@ class CanBridgeNode(LifecycleNode):
         self._poll_timer: Any = None
         self._end_at: float | None = None
         self._start_at = math.inf
+        self._await_subscribers: tuple[float, float] | None = None  # a resumed replay: (since, until) wall time
         self._last_clock = math.nan
         self.configure_error = ""
         self.resume: resume.ResumeWriter | None = None
@@ -262,10 +264,32 @@ class CanBridgeNode(LifecycleNode):
         self.get_logger().info(self.resumed)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        resumed = self.resumed.startswith("resumed")  # the consumers already run: no matching delay
-        self._start_at = time.monotonic() + (self.p["start_delay_s"] if self.replay and not resumed else 0.0)
+        now = time.monotonic()
+        if self.replay and self.resumed.startswith("resumed"):
+            # the consumers run already, but this is a new DDS participant: what it publishes before their
+            # readers have matched its writers goes to nobody (volatile), so wait for them, at most start_delay_s
+            self._start_at = now
+            self._await_subscribers = (now, now + self.p["start_delay_s"])
+        else:
+            self._start_at = now + (self.p["start_delay_s"] if self.replay else 0.0)
         self.get_logger().info("active: publishing")
         return super().on_activate(state)
+
+    def _subscribers_awaited(self) -> bool:
+        """A resumed replay: True once /biro/motor and /biro/battery each have a subscriber again (or the
+        wait is over); logs how long it took."""
+        if self._await_subscribers is None:
+            return True
+        t0, deadline = self._await_subscribers
+        now = time.monotonic()
+        matched = all(self.pub[t].get_subscription_count() > 0 for t in RESUME_AWAIT_TOPICS)
+        if not matched and now < deadline:
+            return False
+        self._await_subscribers = None
+        self.resumed += (f", after {now - t0:.2f} s waiting for subscribers" if matched else
+                         f", without subscribers to {'/'.join(RESUME_AWAIT_TOPICS)} after {now - t0:.2f} s")
+        self.get_logger().info(self.resumed)
+        return True
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._start_at = math.inf
@@ -299,7 +323,7 @@ class CanBridgeNode(LifecycleNode):
             if not self.replay:  # live: keep the bus drained (no stale backlog on activation), publish nothing
                 self.dropped_inactive += len(self.rx.poll(max_frames=self.p["max_frames_per_poll"], timeout=0.0))
             return
-        if time.monotonic() < self._start_at:
+        if time.monotonic() < self._start_at or not self._subscribers_awaited():
             return
         if self._end_at is not None:
             if time.monotonic() >= self._end_at:

@@ -167,6 +167,7 @@ def test_a_killed_replay_resumes_without_publishing_a_frame_twice(ros_context, t
         n_first = len(got["/biro/motor"])
         second = start()
         assert second.resumed.startswith("resumed the replay at line")
+        assert _spin_until(ex, lambda: "waiting for subscribers" in second.resumed, 5.0)  # matched: it goes on
         assert _spin_until(ex, lambda: second.finished, 20.0)
         # what the second published, all of it delivered (a busy machine delivers late)
         _spin_until(ex, lambda: len(got["/biro/motor"]) >= n_first + second.published["motor"], 10.0)
@@ -195,6 +196,27 @@ def test_a_killed_replay_resumes_without_publishing_a_frame_twice(ros_context, t
         assert third.rx.source.skipped == 0 and third.rx.source._skip is None
     finally:
         third.destroy_node()
+    # resumed with nobody subscribed (the consumers' readers not matched yet): it holds, at most start_delay_s
+    resume.save(rfile, resume.ResumePoint(**resume.log_identity(path), line=100, promise_raw=1598522401.0,
+                                          last_raw=1598522400.5, offset=0.0, bus_time=1598522400.5))
+    alone = _bridge(ros_context, source="log", log_path=str(path), rate=4.0, start_delay_s=0.6, autostart=False,
+                    resume_file=str(rfile))
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(alone)
+    try:
+        alone.trigger_configure()
+        alone.trigger_activate()
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.4:
+            ex.spin_once(timeout_sec=0.01)
+        assert alone.published == {}  # held
+        assert _spin_until(ex, lambda: alone.published.get("motor", 0) > 0, 5.0)
+        assert "without subscribers" in alone.resumed
+        first_t = alone.rx.first_bus_time
+        assert first_t > 1598522401.0 - 1e-6  # what the promise covered was skipped
+    finally:
+        ex.shutdown()
+        alone.destroy_node()
 
 
 def test_live_virtual_bus_and_stale_diagnostics(ros_context) -> None:
