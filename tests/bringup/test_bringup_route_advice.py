@@ -75,8 +75,18 @@ def test_range_once_a_second_agrees_with_biro_predict_ride(replayed, tmp_path: P
     bag, route, log, ride_s = replayed
 
     ranges = [msg for _topic, _type, _t, msg in read_messages(bag, topics=["/biro/range"])]
-    print(f"range: {len(ranges)} messages over {ride_s:.0f} s of bus time")
-    assert len(ranges) >= ride_s - 5  # once a second of bus time, less the start-up
+    motor = [msg for _topic, _type, _t, msg in read_messages(bag, topics=["/biro/motor"])]
+    stamps = np.array([r.header.stamp.sec + 1e-9 * r.header.stamp.nanosec for r in ranges])
+    t0, t1 = (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in (motor[0], motor[-1]))
+    print(f"range: {len(ranges)} messages over {ride_s:.0f} s of bus time, from {stamps[0] - t0:.1f} s to "
+          f"{t1 - stamps[-1]:.1f} s before the end")
+    # once a second of bus time from its first message to the end of the ride; the first may wait for the
+    # graph's start-up (a few seconds of bus time at 5x on a loaded machine: the predictor needs the dynamics
+    # node's first estimates)
+    assert stamps[0] - t0 <= 15.0
+    assert t1 - stamps[-1] <= 2.0
+    assert len(ranges) >= (stamps[-1] - stamps[0]) - 1.0
+    assert np.all(np.diff(stamps) <= 2.5), np.diff(stamps).max()
     out = tmp_path / "predict.json"
     assert main(["predict", "--route", str(route), "--ride", str(log), "--json", str(out)]) == 0
     cli = json.loads(out.read_text())
