@@ -35,7 +35,7 @@ from biro_core.live import Estimate, LiveEstimator
 from biro_core.model import Model
 from biro_core.profile import load_profile
 from biro_core.rostime import split_s, stamp_to_s
-from biro_dynamics.pairing import GNSS_TIMEOUT_S, StampPairing, sample_at
+from biro_dynamics.pairing import GNSS_TIMEOUT_S, PAIRING_WALL_WAIT_S, StampPairing, sample_at
 from biro_ros import diagnostics as diag
 from biro_ros.noderunner import run_node
 from biro_ros.params import declare
@@ -76,7 +76,8 @@ class DynamicsNode(Node):
         self._restored = not self.state_file
         self.latest: Estimate | None = None
         self.last: dict[str, tuple[float, Any]] = {}  # newest message of each input (for /diagnostics)
-        self.pairing = StampPairing({**self._pairing_timeouts(), "gnss": GNSS_TIMEOUT_S}, wait_s=self.pairing_wait)
+        self.pairing = StampPairing({**self._pairing_timeouts(), "gnss": GNSS_TIMEOUT_S}, wait_s=self.pairing_wait,
+                                    wall_wait_s=PAIRING_WALL_WAIT_S)
         self._last_pub_t = -math.inf
         self.samples = 0
         self._last_save = time.monotonic()
@@ -215,6 +216,7 @@ class DynamicsNode(Node):
             level, message = diag.WARN, "the pack cannot deliver the modeled demand"
         statuses.append(diag.status("dynamics: estimate", level, message, {
             "samples": self.samples, "rejected_stamps": self.rejected_stamps, "state": self.restore_msg,
+            "unpaired_samples": self.pairing.unpaired,
             "modeled_energy_wh": (e.modeled_energy_j / 3600.0) if e else 0.0,
             "grade_power_std_w": e.grade_power_std_w if e else 0.0}))
         for key, timeout in (("battery", self.timeouts["battery"]), ("elevation", self.timeouts["elevation"]),

@@ -20,7 +20,9 @@ Clock jumps, judged from the stamps alone:
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,6 +36,10 @@ KEEP_S = 10.0  # bus seconds of history kept per input: beyond every default tim
 TRIGGER_KEEP_S = 3.0  # the battery arrives at the motor rate: keep less of it
 JUMP_S = 5.0  # a motor stamp this far before the newest one is a clock jump, not a late frame
 GNSS_TIMEOUT_S = 3.0  # a course older than this is not used
+# A motor sample also waits this long in wall time for its battery data: at 10x, 1 s of bus time is 0.1 s
+# of wall time, less than the battery topic's delivery can lag behind /biro/motor on a loaded machine (the
+# e2e test lost 4 % of the measured energy at load 13). Live (1x) it changes nothing while the BMS talks.
+PAIRING_WALL_WAIT_S = 2.0
 
 
 @dataclass
@@ -49,7 +55,12 @@ class StampPairing:
     """Holds recent messages by stamp and the motor samples waiting for their battery data."""
 
     def __init__(self, timeouts: dict[str, float], wait_s: float = 1.0,
-                 tolerance_s: float = PAIRING_TOLERANCE_S, jump_s: float = JUMP_S) -> None:
+                 tolerance_s: float = PAIRING_TOLERANCE_S, jump_s: float = JUMP_S, wall_wait_s: float = 0.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.wall_wait_s = wall_wait_s  # and at least this long in wall time (0: bus time only)
+        self.clock = clock
+        self._pending_wall: deque[float] = deque()  # arrival (wall) of each pending sample
+        self.unpaired = 0  # samples handed out without their battery data
         self.timeouts = dict(timeouts)
         self.tolerance_s = tolerance_s
         self.jump_s = jump_s
@@ -100,16 +111,19 @@ class StampPairing:
             jump = t < newest - self.jump_s
             if jump:  # a real jump back: a new time line; whatever waits or is held is of the old one
                 self.pending.clear()
+                self._pending_wall.clear()
                 self.history.clear()
                 self.last_ready_t = None
             return MotorResult(rejected=True, clock_jump=jump)
         self.pending.append((t, payload))
+        self._pending_wall.append(self.clock())
         return MotorResult(ready=self._drain())
 
     def flush(self) -> list[tuple[float, Any]]:
         """At shutdown: every waiting sample, used with what has arrived."""
         out = list(self.pending)
         self.pending.clear()
+        self._pending_wall.clear()
         if out:
             self.last_ready_t = out[-1][0]
         return out
@@ -119,13 +133,18 @@ class StampPairing:
         hist = self.history.get(TRIGGER)
         newest_bat = hist[-1][0] if hist else -math.inf
         out = []
+        now = self.clock() if self.wall_wait_s > 0 else 0.0
         while self.pending:
             t, _payload = self.pending[0]
             # the battery frame of the same 20 ms cycle may be stamped a fraction of a millisecond
             # before the motor frame: within half a cycle the latest one at or before t is already in
-            if newest_bat < t - self.tolerance_s and self.pending[-1][0] - t < self.wait_s:
+            missing = newest_bat < t - self.tolerance_s
+            if missing and (self.pending[-1][0] - t < self.wait_s
+                            or self.wall_wait_s > 0 and now - self._pending_wall[0] < self.wall_wait_s):
                 break
+            self.unpaired += missing
             out.append(self.pending.popleft())
+            self._pending_wall.popleft()
         if out:
             self.last_ready_t = out[-1][0]
         return out

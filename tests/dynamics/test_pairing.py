@@ -168,3 +168,25 @@ def test_sample_at_converts_signs_and_units() -> None:
     assert charging.current == -15.0 and math.isnan(charging.soc)  # SOC outside 0..1: unknown
     empty = sample_at(5.0, 3.0, {"elevation": NS(slope=math.nan, slope_std=0.1), "gnss": NS(course_rad=math.nan)})
     assert math.isnan(empty.voltage) and empty.slope == 0.0 and math.isnan(empty.heading)
+
+
+def test_battery_late_in_wall_time_is_still_paired_when_a_fast_replay_has_run_past_wait_s() -> None:
+    """At 10x, wait_s (1 s of bus time) passes in 0.1 s of wall time: a battery topic delivered 0.5 s late
+    on a loaded machine must still be paired (wall_wait_s), and a silent BMS still releases the samples."""
+    now = [0.0]
+    p = _pairing(wall_wait_s=2.0, clock=lambda: now[0])
+    ready = []
+    for i in range(100):  # 2 s of motor samples arrive at once (wall 0), their battery data not yet
+        ready += p.add_motor(i * DT, 5.0).ready
+    assert ready == []  # bus time says "waited long enough", wall time does not
+    now[0] = 0.5
+    for i in range(100):
+        ready += p.add_input("battery", i * DT - 0.0003, _bat(i))
+    ids = _ready_ids(p, ready)
+    assert [b for _t, b in ids] == list(range(100)) and p.unpaired == 0  # each with its own cycle
+    # a silent BMS: released once both the bus wait and the wall wait are over, counted as unpaired
+    for i in range(100, 200):
+        assert p.add_motor(i * DT, 5.0).ready == []
+    now[0] = 2.6
+    released = p.add_motor(200 * DT, 5.0).ready
+    assert len(released) >= 100 - 51 and p.unpaired == len(released)
