@@ -150,6 +150,7 @@ def test_dynamics_every_tunable_parameter_acts_and_read_only_ones_refuse(ros_set
     probes["ambient_timeout_s"] = timeout("ambient_timeout_s", "temperature", temperature)
 
     def pairing_wait() -> None:
+        node.pairing.wall_wait_s = 0.0  # bus time only: drive() sends 0.5 s of bus time in no wall time
         drive(1.0)
         n0 = node.samples
         drive(0.5, battery=False)  # no battery data: each motor sample waits up to pairing_wait_s (1 s)
