@@ -8,6 +8,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -61,6 +63,21 @@ def _launch_reading(args: list[str]) -> tuple[subprocess.Popen, list[str], threa
     reader = threading.Thread(target=lambda: lines.extend(iter(p.stdout.readline, "")), daemon=True)
     reader.start()
     return p, lines, reader
+
+
+@contextmanager
+def _launched(args: list[str]) -> Iterator[tuple[subprocess.Popen, list[str]]]:
+    """The launcher running with its output collected; on leaving, SIGINT (a clean stop), a kill if the
+    body failed or the stop hung, and the output reader joined, so `lines` is complete afterwards."""
+    p, lines, reader = _launch_reading(args)
+    try:
+        yield p, lines
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        reader.join(timeout=10)
 
 
 def _wait_for(pred, timeout: float, what: str) -> None:
@@ -396,14 +413,13 @@ def test_a_killed_node_is_handed_over_to_its_warm_standby(tmp_path: Path) -> Non
     g = _graph(tmp_path, [_talker("victim", marker), _talker("optional", marker, required=False)],
                restart={"max_restarts": 2, "window_s": 60, "backoff_s": 0.2, "backoff_max_s": 1.0,
                         "standby_delay_s": 0.5})
-    p, lines, reader = _launch_reading(["--graph", str(g)])
+    with _launched(["--graph", str(g)]) as (p, lines):
 
-    def standby(name: str, k: int = 0) -> int | None:
-        pids = [int(m.group(1)) for ln in list(lines) if (m := re.search(rf"warm standby for {name} prepared "
-                                                                          r"\(pid (\d+)\)", ln))]
-        return pids[k] if len(pids) > k else None
+        def standby(name: str, k: int = 0) -> int | None:
+            pids = [int(m.group(1)) for ln in list(lines) if (m := re.search(rf"warm standby for {name} prepared "
+                                                                              r"\(pid (\d+)\)", ln))]
+            return pids[k] if len(pids) > k else None
 
-    try:
         _wait_for(lambda: _pids(marker, "victim") and _pids(marker, "optional") and standby("victim")
                   and standby("optional"), 30, "both nodes and their standbys")
         first, sb = _pids(marker, "victim")[0], standby("victim")
@@ -415,12 +431,6 @@ def test_a_killed_node_is_handed_over_to_its_warm_standby(tmp_path: Path) -> Non
         _wait_for(lambda: len(_pids(marker, "optional")) == 2, 20, "the restarted optional node")
         _wait_for(lambda: standby("victim", 1), 20, "the next standby")
         assert p.poll() is None
-        p.send_signal(signal.SIGINT)
-        p.wait(timeout=20)
-    finally:
-        if p.poll() is None:
-            p.kill()
-        reader.join(timeout=10)
     out = "".join(lines)
     assert p.returncode == 0, out
     assert "victim was killed by SIGKILL; restarting in 0 s (restart 1/2, warm standby)" in out, out
@@ -436,16 +446,9 @@ def test_a_crash_looping_node_that_is_not_required_is_left_down_and_the_graph_go
     marker = tmp_path / "m"
     g = _graph(tmp_path, [_talker("crasher", marker, exit_after_s=0.3, exit_code=4, required=False),
                           _talker("steady", marker)])
-    p, lines, reader = _launch_reading(["--graph", str(g)])
-    try:
+    with _launched(["--graph", str(g)]) as (p, lines):
         _wait_for(lambda: any("giving up" in ln for ln in list(lines)), 40, "the crash loop given up")
         assert p.poll() is None, "a node that is not required must not stop the graph"
-        p.send_signal(signal.SIGINT)
-        p.wait(timeout=20)
-    finally:
-        if p.poll() is None:
-            p.kill()
-        reader.join(timeout=10)
     out = "".join(lines)
     assert p.returncode == 0, out
     assert "giving up; not required: the graph goes on without it" in out, out
