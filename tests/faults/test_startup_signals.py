@@ -32,19 +32,30 @@ def _start(tmp_path, preexec=block_stop_signals) -> subprocess.Popen:
                             preexec_fn=preexec)
 
 
-def _stop(proc: subprocess.Popen) -> tuple[int, str]:
+def _stop(proc: subprocess.Popen, timeout_s: float = 60.0) -> tuple[int | None, str]:
+    """SIGINT, then wait for the exit (however long a loaded machine takes). A process still running
+    after `timeout_s` has lost the signal: it is killed, so it cannot stay in the test's ROS domain and
+    talk to later tests, and its return code is None."""
     proc.send_signal(signal.SIGINT)
-    _out, err = proc.communicate(timeout=60)  # waits for the exit, however long a loaded machine takes
+    try:
+        _out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _out, err = proc.communicate()
+        return None, err
     return proc.returncode, err
 
 
 def test_without_the_blocked_mask_an_early_sigint_is_a_traceback(tmp_path) -> None:
     """The failure this guards against, shown once: SIGINT during the imports of a plain start is
-    never a clean stop (killed before Python's handler exists, or a KeyboardInterrupt traceback)."""
+    never a clean stop. It is killed before Python's handler exists, ends in a KeyboardInterrupt
+    traceback, or is lost: Python's handler only sets a flag, and the ROS wheels' bootstrapper
+    re-executes the interpreter (execve) before the flag is acted on, so the node starts and runs on
+    (seen once in a whole-suite run: the node was still up ten minutes later)."""
     proc = _start(tmp_path, preexec=None)
     time.sleep(0.05)
-    code, err = _stop(proc)
-    assert code != 0, err[-500:]
+    code, err = _stop(proc, timeout_s=20.0)
+    assert code != 0, err[-500:]  # None: the signal was lost and the node ran on (killed by _stop)
 
 
 @pytest.mark.parametrize("delay_s", DELAYS_S)
