@@ -45,6 +45,7 @@ class SimResult:
     ambient_temp_c: float
     crew_mass_kg: float
     notes: list[str] = field(default_factory=list)
+    battery_temp_c: float | None = None  # the pack's (cell) temperature, °C; None: not simulated, not logged
 
     def tracking(self, recovery_s: float = 5.0) -> dict[str, float]:
         """Speed-tracking quality: RMSE (m/s) where the car can keep up, and the share where it cannot.
@@ -118,8 +119,12 @@ def simulate(
     pressure_sea_level_pa: float = 101325.0,
     gains: PidGains | None = None,
     driver: PidDriver | None = None,
+    battery_temp_c: float | None = None,
 ) -> SimResult:
-    """Drive `cycle` (biro_core.cycles.Cycle) with the PID driver through `model` (the virtual car)."""
+    """Drive `cycle` (biro_core.cycles.Cycle) with the PID driver through `model` (the virtual car).
+
+    `battery_temp_c`: a constant pack temperature (°C), which the effects that read it (battery_resistance_temp,
+    cold_regen_limit) act on and the ride logs as `battery_temp_c`; None leaves them inactive."""
     crew = model.profile.vehicle["crew_mass_kg"] if crew_mass_kg is None else float(crew_mass_kg)
     limits = DriveLimits.from_profile(model.profile)
     driver = driver or PidDriver(limits, gains)  # any object with PidDriver's `command` (e.g. the MPC)
@@ -141,6 +146,7 @@ def simulate(
     else:
         slope_of = heading_of = None  # flat, constant heading north
     temp_k = ambient_temp_c + ZERO_C_K
+    pack_k = None if battery_temp_c is None else float(battery_temp_c) + ZERO_C_K
     has_temp = model.has("cold_road_load")
     rho0 = float(air_density(pressure_sea_level_pa, temp_k))
     j_factor = model.values["inertia"]["rotating_mass_factor"] if model.has("inertia") else 1.0
@@ -157,7 +163,7 @@ def simulate(
     h_now = float(route.at(0.0)[0]) if route is not None else 0.0
     height = np.zeros(n)
     st = RideState(speed=0.0, accel=0.0, slope=0.0, heading=0.0 if route is not None else None,
-                   ambient_temp_k=temp_k if has_temp else None, air_density=rho0, soc=soc0)
+                   ambient_temp_k=temp_k if has_temp else None, air_density=rho0, soc=soc0, battery_temp_k=pack_k)
     for k in range(n):
         s = slope_of(d) if slope_of else 0.0
         h = heading_of(d) if heading_of else 0.0
@@ -203,6 +209,7 @@ def simulate(
         t_s=t, speed=speed, accel=accel_at_sample, slope=slope, crew_mass_kg=crew,
         heading=np.mod(heading, 2 * math.pi) if route is not None else None,
         ambient_temp_k=np.full(n, temp_k), air_density=rho, soc0=soc0,
+        battery_temp_k=None if pack_k is None else np.full(n, pack_k),
     )
     evaluation = model.evaluate(inputs)
     notes = list(getattr(cycle, "notes", []) or [])
@@ -210,7 +217,7 @@ def simulate(
         t_s=t, target_speed=target, speed=speed, accel=accel, distance=dist, slope=slope, elevation=elevation,
         heading=np.mod(heading, 2 * math.pi), lat=lat, lon=lon, accel_pedal=pedal_a, brake_pedal=pedal_b,
         saturated=saturated, inputs=inputs, evaluation=evaluation, ambient_temp_c=ambient_temp_c,
-        crew_mass_kg=crew, notes=notes,
+        crew_mass_kg=crew, notes=notes, battery_temp_c=battery_temp_c,
     )
 
 
@@ -219,7 +226,7 @@ def telemetry_columns(sim: SimResult, pressure_sea_level_pa: float = 101325.0) -
     ev = sim.evaluation
     temp_k = sim.ambient_temp_c + ZERO_C_K
     n = sim.t_s.size
-    return {
+    columns = {
         "t_s": sim.t_s,
         "speed_mps": sim.speed,
         "battery_voltage_v": ev.voltage,
@@ -236,6 +243,9 @@ def telemetry_columns(sim: SimResult, pressure_sea_level_pa: float = 101325.0) -
         "accel_pedal": sim.accel_pedal,
         "brake_pedal": sim.brake_pedal,
     }
+    if sim.battery_temp_c is not None:
+        columns["battery_temp_c"] = np.full(n, float(sim.battery_temp_c))  # the ride.py extension column
+    return columns
 
 
 def coast_down(model: Model, v0: float, duration_s: float, dt: float = 0.01, crew_mass_kg: float | None = None,

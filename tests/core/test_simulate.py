@@ -161,3 +161,42 @@ def test_bad_options_exit_2_with_reason(tmp_path):
     assert res.returncode == 2 and "power_w" in res.stderr
     res = biro("simulate", "--cycle", "paper-route", "--drop", "wind", "--csv", tmp_path / "x.csv")
     assert res.returncode == 2 and "not in the model" in res.stderr
+
+
+def test_battery_temp_reaches_the_pack_effects_and_the_log(tmp_path):
+    """`biro simulate --battery-temp C`: the pack temperature acts on the effects that read it and is logged as
+    `battery_temp_c`, so a ride with a hidden cold-pack effect can be made and diagnosed. Truth written here:
+    the recuperation cap k·(T − T_0) at the motor shaft bounds the charging power at the terminals, and
+    R_i(T)/R_i(25 °C) = exp(B·(1/T − 1/298.15 K)) from (OCV − V)/I."""
+    from biro_core.commands.simulate import simulated_ride
+    from biro_core.profile import load_profile
+    from biro_core.ride import prepare_ride
+
+    cap = ["cold_regen_limit:w_per_kelvin=200,zero_temp_k=268.15"]  # 1 kW at 0 °C, 6 kW at 25 °C
+    cold, _s, _m = simulated_ride("ece15", cap, noise=False, battery_temp_c=0.0)
+    warm, _s, _m = simulated_ride("ece15", cap, noise=False, battery_temp_c=25.0)
+    p_cold = cold.columns["battery_voltage_v"] * cold.columns["battery_current_a"]  # W, + = discharging
+    p_warm = warm.columns["battery_voltage_v"] * warm.columns["battery_current_a"]
+    assert p_warm.min() < -1200.0  # warm, the car recuperates more than the cold cap allows ...
+    assert p_cold.min() >= -1000.0  # ... cold, never more than k·(T − T_0) = 1 kW at the shaft reaches the pack
+    assert np.all(cold.columns["battery_temp_c"] == 0.0)
+    prepared = prepare_ride(cold, load_profile("biro"))
+    assert np.allclose(prepared.inputs.battery_temp_k, 273.15)
+
+    b_k = 3000.0
+    r_eff = {}
+    for temp_c in (0.0, 25.0):
+        tel, sim, car = simulated_ride("ece15", [f"battery_resistance_temp:activation_k={b_k:g}"], noise=False,
+                                       battery_temp_c=temp_c)
+        v, i = tel.columns["battery_voltage_v"], tel.columns["battery_current_a"]
+        ocv = car.battery().ocv(sim.evaluation.soc)
+        strong = np.abs(i) > 20.0
+        r_eff[temp_c] = float(np.median((ocv - v)[strong] / i[strong]))
+    assert r_eff[0.0] / r_eff[25.0] == pytest.approx(np.exp(b_k * (1 / 273.15 - 1 / 298.15)), rel=0.02)
+
+    out = tmp_path / "cold.csv"
+    res = biro("simulate", "--cycle", "ece15", "--battery-temp", "-5", "--noise", "none", "--csv", out)
+    assert res.returncode == 0, res.stderr
+    assert np.all(read_telemetry(out).columns["battery_temp_c"] == -5.0)
+    bad = biro("simulate", "--cycle", "ece15", "--battery-temp", "95", "--csv", tmp_path / "x.csv")
+    assert bad.returncode == 2 and "--battery-temp 95" in bad.stderr

@@ -45,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ambient-temp", type=float, default=15.0, metavar="C", help="outside temperature, °C (default 15)"
     )
+    parser.add_argument(
+        "--battery-temp", type=float, default=None, metavar="C",
+        help="the pack's temperature, °C (constant; logged as battery_temp_c; default: none, its effects inactive)",
+    )
     parser.add_argument("--noise", choices=("default", "none"), default="default", help="sensor noise and quantization")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
     parser.add_argument("--dt", type=float, default=0.1, help="simulation and output step, s (default 0.1)")
@@ -74,6 +78,7 @@ def simulated_ride(
     noise: bool = True,
     seed: int = 0,
     dt: float = 0.1,
+    battery_temp_c: float | None = None,
 ):
     """One simulated ride as the car would log it: (Telemetry, SimResult, virtual car)."""
     if not 0.0 <= soc0_pct <= 100.0:
@@ -82,9 +87,12 @@ def simulated_ride(
         raise BiroInputError(f"--crew-mass {crew_mass_kg:g} kg is outside 0..1000")
     if not 0.005 <= dt <= 1.0:
         raise BiroInputError(f"--dt {dt:g} s is outside 0.005..1")
+    if battery_temp_c is not None and not -40.0 <= battery_temp_c <= 80.0:  # ride.py's plausible range
+        raise BiroInputError(f"--battery-temp {battery_temp_c:g} °C is outside -40..80")
     model = build_virtual_car(profile, list(effects), list(drops))
     cycle = load_cycle(cycle_spec)
-    sim = simulate(model, cycle, crew_mass_kg=crew_mass_kg, soc0=soc0_pct / 100.0, dt=dt, ambient_temp_c=ambient_temp_c)
+    sim = simulate(model, cycle, crew_mass_kg=crew_mass_kg, soc0=soc0_pct / 100.0, dt=dt, ambient_temp_c=ambient_temp_c,
+                   battery_temp_c=battery_temp_c)
     columns = telemetry_columns(sim)
     if noise:
         from biro_core.sensors import apply_sensor_noise
@@ -104,7 +112,7 @@ def simulated_ride(
 def run(args: argparse.Namespace) -> int:
     tel, sim, model = simulated_ride(
         args.cycle, args.effect, args.drop, args.profile, args.crew_mass, args.soc0, args.ambient_temp,
-        args.noise == "default", args.seed, args.dt,
+        args.noise == "default", args.seed, args.dt, args.battery_temp,
     )
     write_telemetry(args.csv, tel)
     if args.can:
