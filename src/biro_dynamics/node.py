@@ -12,6 +12,7 @@ Parameters: `profile` and `state_file` are read at start-up (read-only); the rat
 default, the save period, the input timeouts and the pairing wait are tunable at runtime (the next
 sample uses them).
 
+Every subscription is raw: the fields are read from the CDR bytes (biro_ros.rawmsg), not deserialized.
 Inputs are paired by their header stamps, not by arrival order (biro_dynamics.pairing: a motor
 sample waits up to `pairing_wait_s` of bus time for the battery data of its instant, then takes
 the latest message of every slower topic stamped at or before it; clock jumps), so the live and
@@ -37,8 +38,15 @@ from biro_core.profile import load_profile
 from biro_core.rostime import split_s, stamp_to_s
 from biro_dynamics.pairing import GNSS_TIMEOUT_S, PAIRING_WALL_WAIT_S, StampPairing, sample_at
 from biro_ros import diagnostics as diag
+from biro_ros import rawmsg
 from biro_ros.noderunner import run_node
 from biro_ros.params import declare
+
+# the inputs the pairing holds: topic, key, how their fields are read from the raw (CDR) bytes
+INPUTS = (("biro/battery", "battery", rawmsg.BATTERY_STATE), ("biro/elevation", "elevation", rawmsg.ELEVATION_ESTIMATE),
+          ("biro/ambient_temperature", "temperature", rawmsg.TEMPERATURE),
+          ("biro/pressure", "pressure", rawmsg.FLUID_PRESSURE), ("biro/gnss", "gnss", rawmsg.GNSS_STATUS))
+LAYOUTS = {key: layout for _, key, layout in INPUTS}
 
 
 class DynamicsNode(Node):
@@ -86,26 +94,20 @@ class DynamicsNode(Node):
         # The estimator's first estimate imports scipy.signal (seconds on a busy machine): import it
         # here, before the subscriptions exist (readiness), not on the first sample with queues filling.
         import scipy.signal  # noqa: F401
-        from sensor_msgs.msg import BatteryState, FluidPressure, Temperature
 
-        from biro_interfaces.msg import (
-            EffectEnergy,
-            ElevationEstimate,
-            EnergyEstimate,
-            GnssStatus,
-            MotorState,
-            RentalInfo,
-        )
+        from biro_interfaces.msg import EffectEnergy, EnergyEstimate
 
         self.EnergyEstimate, self.EffectEnergy = EnergyEstimate, EffectEnergy
         # deep queues: a 20x replay on a busy machine delivers bursts; a dropped sample bends the energy integral
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(MotorState, "biro/motor", self.on_motor, qos)
-        for topic, typ, key in (("biro/battery", BatteryState, "battery"), ("biro/elevation", ElevationEstimate,
-                                "elevation"), ("biro/ambient_temperature", Temperature, "temperature"),
-                                ("biro/pressure", FluidPressure, "pressure"), ("biro/gnss", GnssStatus, "gnss")):
-            self.create_subscription(typ, topic, lambda m, k=key: self.on_input(k, m), qos)
-        self.create_subscription(RentalInfo, "biro/rental", self.on_rental, qos)
+        # raw (serialized) messages: the ~180 a second are read at their CDR offsets (biro_ros.rawmsg), not turned
+        # into Python objects, which cost more CPU than the rest of the node's handling (docs/performance.md)
+        self.create_subscription(rawmsg.MOTOR_STATE.msg_class(), "biro/motor", self.on_motor_raw, qos, raw=True)
+        for topic, key, layout in INPUTS:
+            self.create_subscription(layout.msg_class(), topic,
+                                     lambda raw, k=key, lay=layout: self.on_input_fields(k, lay.decode(raw)), qos,
+                                     raw=True)
+        self.create_subscription(rawmsg.RENTAL_INFO.msg_class(), "biro/rental", self.on_rental_raw, qos, raw=True)
         self.pub = self.create_publisher(EnergyEstimate, "biro/energy", qos)
         self.diagnostics = diag.DiagnosticsPublisher(self, self.diagnostic_statuses)
 
@@ -128,21 +130,42 @@ class DynamicsNode(Node):
         return self.pairing.rejected
 
     def on_input(self, key: str, msg: Any) -> None:
-        t = stamp_to_s(msg.header.stamp)
-        self.last[key] = (t, msg)
-        for t_m, speed in self.pairing.add_input(key, t, msg):
+        """An input as a message object (in-process callers; the subscriptions take the raw bytes)."""
+        self.on_input_fields(key, LAYOUTS[key].from_message(msg))
+
+    def on_input_fields(self, key: str, m: Any) -> None:
+        """An input's stamp (`t`) and fields (rawmsg.Layout's namedtuple; None: undecodable, ignored)."""
+        if m is None:
+            return
+        self.last[key] = (m.t, m)
+        for t_m, speed in self.pairing.add_input(key, m.t, m):
             self._push(t_m, speed)
+
+    def on_rental_raw(self, raw: bytes) -> None:
+        m = rawmsg.RENTAL_INFO.decode(raw)
+        if m is not None:
+            self.on_rental(m)
 
     def on_rental(self, msg: Any) -> None:
         if math.isfinite(msg.crew_mass_kg) and 0.0 <= msg.crew_mass_kg <= 1000.0:
             self.rental_seen = True
             self.est.crew_mass_kg = float(msg.crew_mass_kg)
 
+    def on_motor_raw(self, raw: bytes) -> None:
+        m = rawmsg.MOTOR_STATE.decode(raw)
+        if m is not None:
+            self.take_motor(m.t, m.vehicle_speed_mps)
+
     def on_motor(self, msg: Any) -> None:
-        speed = float(msg.vehicle_speed_mps)
+        """A MotorState message object (in-process callers; the subscription takes the raw bytes)."""
+        self.take_motor(stamp_to_s(msg.header.stamp), msg.vehicle_speed_mps)
+
+    def take_motor(self, t: float, speed: float) -> None:
+        """One motor sample: its bus time and speed, the clock of the estimate."""
+        speed = float(speed)
         if not math.isfinite(speed):
             return
-        res = self.pairing.add_motor(stamp_to_s(msg.header.stamp), max(speed, 0.0))
+        res = self.pairing.add_motor(t, max(speed, 0.0))
         if res.clock_jump:  # a new integration window on the new time line; the counters are kept
             counters = self.est.counters
             self.est = LiveEstimator(self.model, crew_mass_kg=self.est.crew_mass_kg)

@@ -19,7 +19,6 @@ is decoded only at an advice.
 from __future__ import annotations
 
 import math
-import struct
 import sys
 import time
 from typing import Any
@@ -27,7 +26,6 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 
 from biro_core.errors import BiroInputError
 from biro_core.model import Model
@@ -39,28 +37,9 @@ from biro_core.routefile import read_route
 from biro_ros import diagnostics as diag
 from biro_ros.noderunner import run_node
 from biro_ros.params import declare
+from biro_ros.rawmsg import BATTERY_STATE, motor_stamp_speed
 
 MAX_GAP_S = 1.0  # a longer gap in the motor stamps (a clock jump, a pause) is not integrated
-_STAMP = struct.Struct("<iII")  # header.stamp.sec, .nanosec, the frame_id's length (with its NUL)
-_F64 = struct.Struct("<d")
-MOTOR_SPEED_FIELD = 2  # vehicle_speed_mps: the third float64 after the header (MotorState.msg)
-
-
-def motor_stamp_speed(raw: bytes) -> tuple[float, float] | None:
-    """(bus time s, vehicle_speed_mps) read straight from a MotorState's CDR bytes, or None when the bytes are
-    not little-endian CDR of the expected size (the caller deserializes those in full).
-
-    Why: the node takes 50 motor frames per second of bus time (500 at 10x) and needs two numbers of each;
-    turning each into a Python message costs more CPU than all the rest of a frame's handling."""
-    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:  # encapsulation: CDR little-endian
-        return None
-    sec, nsec, n = _STAMP.unpack_from(raw, 4)
-    start = 16 + n
-    start += -(start - 4) % 8  # float64 alignment, counted from the end of the encapsulation header
-    end = start + 8 * (MOTOR_SPEED_FIELD + 1)
-    if n < 1 or end > len(raw) or start + 8 * 11 != len(raw):  # 11 float64 fields follow the header
-        return None
-    return sec + 1e-9 * nsec, _F64.unpack_from(raw, start + 8 * MOTOR_SPEED_FIELD)[0]
 
 
 class MpcNode(Node):
@@ -177,20 +156,14 @@ class MpcNode(Node):
         """Decode the last battery message, if a new one came (a bad one is ignored: the SOC stays)."""
         raw, self._battery_raw = self._battery_raw, None
         if raw is not None:
-            try:
-                self.on_battery(deserialize_message(raw, self.BatteryState))
-            except Exception:  # noqa: BLE001 - bad input never crashes the node
-                pass
+            m = BATTERY_STATE.decode(raw)  # its fields at their CDR offsets (biro_ros.rawmsg); None: garbled
+            if m is not None:
+                self.on_battery(m)
 
     def on_motor_raw(self, raw: bytes) -> None:
-        got = motor_stamp_speed(raw)
-        if got is None:
-            try:
-                msg = deserialize_message(raw, self.MotorState)
-            except Exception:  # noqa: BLE001 - bad input never crashes the node
-                return
-            got = stamp_to_s(msg.header.stamp), float(msg.vehicle_speed_mps)
-        self.take_motor(*got)
+        got = motor_stamp_speed(raw)  # read at its CDR offsets (biro_ros.rawmsg), deserialized only if odd
+        if got is not None:
+            self.take_motor(*got)
 
     def on_motor(self, msg: Any) -> None:
         """A MotorState message object (in-process callers; the subscription takes the raw bytes)."""
