@@ -5,6 +5,10 @@ issue 10), and <= 5 MB RSS growth over a one-hour ride at 10x.
 
     .venv/bin/python bench/bench_nodes.py                  # 1x over 60 s of ride, 10x over 600 s (~2.5 min)
     .venv/bin/python bench/bench_nodes.py --ride-1x 300 --ride-10x 3600   # the full hour (~11 min)
+    .venv/bin/python bench/bench_nodes.py --log bags/sample_ride.log.gz --route bags/sample_route.csv --rate 2
+        # one replay of a given log (behaviour before/after a change: its final energies)
+    .venv/bin/python bench/bench_nodes.py --ride-1x 120 --ride-10x 0 --profile dynamics,can_bridge --profile-dir P
+        # and py-spy (--native) on those nodes for 30 s after the warm-up: P/NODE_RATEx.txt, summarized
 
 The ride is simulated (bench/fault_table.make_ride_log: 6..14 m/s, no long stop) and its route file
 (contract section 8) made from it as a planner would know it (biro_core.routefile.route_from_ride, a
@@ -15,6 +19,8 @@ first to the last frame (start-up excluded: the node's imports are not its stead
 RSS growth: RSS at the end minus RSS once the first 20 % of the ride is through (warm-up: caches,
 queues at their depth), extrapolated linearly to a one-hour ride, which is what a shorter run can
 say (a leak that is not linear would be missed: run the full hour for the record).
+The final /biro/energy of each replay (from the recorded bags: measured and modeled energy, distance) is
+printed too, so a change that must not alter the estimates can be checked on the same runs.
 The machine's load average is printed before and after each replay: other processes competing for
 the cores make every figure higher (cold caches, more wake-ups per message), so compare runs made in
 the same conditions (docs/performance.md).
@@ -73,9 +79,45 @@ def node_pid(launcher: int, node: str) -> int | None:
     return None
 
 
-def measure(log: Path, rate: float, ride_s: float, work: Path,
-            route: Path | None = None) -> dict[str, dict[str, float]]:
-    """Replay `log` at `rate`; per node: cpu_pct (of one core), rss_start_mb, rss_end_mb, growth_mb."""
+IDLE_FRAMES = ("pthread_cond_timedwait", "pthread_cond_wait", "epoll_wait", "__poll", "select (")
+
+
+def summarize_profile(path: Path, top: int = 25) -> str:
+    """A py-spy raw (collapsed) profile: the share of idle samples (waiting in the executor) and, of the
+    active ones, the functions with the largest inclusive share."""
+    total = idle = 0
+    incl: dict[str, int] = {}
+    for line in path.read_text().splitlines():
+        stack, _, n = line.rpartition(" ")
+        if not stack:
+            continue
+        count = int(n)
+        total += count
+        frames = stack.split(";")
+        if any(f.startswith(IDLE_FRAMES) for f in frames):
+            idle += count
+            continue
+        for name in {f.split(" (")[0] + " (" + f.split(" (")[1].split(":")[0] + ")" if " (" in f else f
+                     for f in frames[1:]}:
+            incl[name] = incl.get(name, 0) + count
+    active = total - idle
+    out = [f"{path.name}: {total} samples, {100.0 * idle / max(total, 1):.0f} % idle; of the {active} active:"]
+    for name, c in sorted(incl.items(), key=lambda kv: -kv[1])[:top]:
+        out.append(f"  {100.0 * c / max(active, 1):5.1f} %  {name}")
+    return "\n".join(out)
+
+
+def _py_spy() -> str:
+    import shutil
+
+    return os.environ.get("PY_SPY") or shutil.which("py-spy") or str(Path(sys.executable).parent / "py-spy")
+
+
+def measure(log: Path, rate: float, ride_s: float, work: Path, route: Path | None = None,
+            profile: tuple[str, ...] = (), profile_dir: Path | None = None,
+            profile_s: float = 30.0) -> dict[str, dict[str, float]]:
+    """Replay `log` at `rate`; per node: cpu_pct (of one core), rss_start_mb, rss_end_mb, growth_mb.
+    `profile`: nodes to run py-spy on (profile_s seconds, from the end of the warm-up) into profile_dir."""
     import psutil
 
     record = work / f"bags_{rate:g}"
@@ -93,6 +135,7 @@ def measure(log: Path, rate: float, ride_s: float, work: Path,
     last: dict[str, tuple[float, float, float]] = {}  # node -> (wall, cpu s, rss MB)
     t_replay = None
     wall_ride = ride_s / rate
+    spies: list[subprocess.Popen] = []
     while proc.poll() is None:
         time.sleep(0.25)
         if t_replay is None and any("can_bridge" in ln and "publishing" in ln for ln in lines):
@@ -115,9 +158,17 @@ def measure(log: Path, rate: float, ride_s: float, work: Path,
             first.setdefault(node, (now, cpu))
             if node not in warm and now - t_replay >= 0.2 * wall_ride:
                 warm[node] = rss
+                if node in profile:
+                    out = profile_dir / f"{node}_{rate:g}x.txt"
+                    spies.append(subprocess.Popen([_py_spy(), "record", "--native", "--idle", "--format", "raw",
+                                                   "-r", "200", "-d", f"{profile_s:g}", "-o", str(out), "-p",
+                                                   str(p.pid)], stdout=subprocess.DEVNULL,
+                                                  stderr=subprocess.DEVNULL))
             if now - t_replay <= wall_ride + 0.5:
                 last[node] = (now, cpu, rss)
     reader.join(timeout=5)
+    for spy in spies:
+        spy.wait(timeout=profile_s + 30)
     out = {}
     for node, (w1, c1, rss1) in last.items():
         w0, c0 = first[node]
@@ -131,6 +182,37 @@ def measure(log: Path, rate: float, ride_s: float, work: Path,
     return out
 
 
+def final_energy(record: Path) -> dict[str, float] | None:
+    """The last /biro/energy (by header stamp) in the bags under `record`: its energies and distance."""
+    from biro_bringup.bagio import read_messages
+
+    last = None
+    for meta in sorted(record.rglob("metadata.yaml")):
+        for _topic, _type, _t, m in read_messages(meta.parent, topics=["/biro/energy"]):
+            t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+            if last is None or t >= last["t_s"]:
+                last = {"t_s": t, "measured_energy_j": m.measured_energy_j, "modeled_energy_j": m.modeled_energy_j,
+                        "distance_m": m.distance_m}
+    return last
+
+
+def log_span_s(log: Path) -> float:
+    """Seconds from the first to the last frame of a candump log (.log or .log.gz)."""
+    import gzip
+
+    opener = gzip.open if log.suffix == ".gz" else open
+    first = last = None
+    with opener(log, "rt") as f:
+        for line in f:
+            if line.startswith("("):
+                t = float(line[1:line.index(")")])
+                first = t if first is None else first
+                last = t
+    if first is None:
+        raise SystemExit(f"{log}: no candump frames")
+    return last - first
+
+
 def _load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -141,7 +223,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ride-10x", type=float, default=600.0, help="ride seconds replayed at 10x")
     ap.add_argument("--route", default=None, help="route file ('' = none: no mpc advice, no range prediction); "
                     "default: the simulated ride's own")
+    ap.add_argument("--log", default=None, help="replay this candump log (once, at --rate) instead of the "
+                    "simulated rides")
+    ap.add_argument("--rate", type=float, default=2.0, help="with --log: the replay rate")
+    ap.add_argument("--profile", default="", help="comma-separated nodes to profile with py-spy --native "
+                    "(env PY_SPY: its path); adds its own load to the CPU figures")
+    ap.add_argument("--profile-dir", default=".", help="where the raw profiles go")
+    ap.add_argument("--profile-s", type=float, default=30.0, help="seconds of each profile")
     args = ap.parse_args(argv)
+    profile = tuple(n for n in args.profile.split(",") if n)
+    unknown = set(profile) - set(NODES)
+    if unknown:
+        ap.error(f"--profile: unknown node(s) {sorted(unknown)}; known: {sorted(NODES)}")
     sys.path.insert(0, str(HERE.parent / "tests"))
     import conftest  # noqa: F401 - a ROS domain of our own (flock), LOCALHOST, a temp log dir
 
@@ -150,13 +243,24 @@ def main(argv: list[str] | None = None) -> int:
           "machine)", flush=True)
     rows = []
     loads = []
+    energies = []
     with tempfile.TemporaryDirectory(prefix="biro-bench-nodes-") as tmp:
-        for rate, ride_s in ((1.0, args.ride_1x), (10.0, args.ride_10x)):
-            log = ft.make_ride_log(Path(tmp), ride_s)
-            route = make_route(log) if args.route is None else (Path(args.route) if args.route else None)
+        runs = tuple((r, sec) for r, sec in ((1.0, args.ride_1x), (10.0, args.ride_10x)) if sec > 0) \
+            if args.log is None else ((args.rate, log_span_s(Path(args.log))),)
+        for rate, ride_s in runs:
+            if args.log is None:
+                log = ft.make_ride_log(Path(tmp), ride_s)
+                route = make_route(log) if args.route is None else (Path(args.route) if args.route else None)
+            else:
+                log, route = Path(args.log).resolve(), (Path(args.route).resolve() if args.route else None)
             before = _load()
-            res = measure(log, rate, ride_s, Path(tmp), route)
+            res = measure(log, rate, ride_s, Path(tmp), route, profile, Path(args.profile_dir).resolve(),
+                          args.profile_s)
             loads.append(f"{rate:g}x: load {before} before, {_load()} after")
+            e = final_energy(Path(tmp) / f"bags_{rate:g}")
+            energies.append(f"{rate:g}x: " + ("no /biro/energy recorded" if e is None else
+                            f"t {e['t_s']:.3f} s, measured {e['measured_energy_j']:.6f} J, modeled "
+                            f"{e['modeled_energy_j']:.6f} J, distance {e['distance_m']:.6f} m"))
             for node in NODES:
                 if node in res:
                     rows.append((rate, ride_s, node, res[node]))
@@ -170,6 +274,11 @@ def main(argv: list[str] | None = None) -> int:
     print("aims: CPU <= 5 % of one core at 1x, the mpc 10 % (10x: shown against 10 x the aim, i.e. the same work "
           "per ride second); RSS growth <= 5 MB per one-hour ride at 10x (extrapolated linearly from the run's "
           "last 80 %)")
+    print("final /biro/energy:", "; ".join(energies))
+    for rate, _ride_s in runs:
+        for node in profile:
+            path = Path(args.profile_dir) / f"{node}_{rate:g}x.txt"
+            print(summarize_profile(path) if path.exists() else f"{path}: no profile (py-spy: {_py_spy()})")
     print("load average (1, 5, 15 min) on", os.cpu_count(), "cores:", "; ".join(loads))
     return 0
 

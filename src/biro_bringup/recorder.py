@@ -1,7 +1,7 @@
 """Recorder node: every graph topic into one rosbag2 MCAP bag per ride (logic in bagio.RideRecorder).
 
-Subscriptions are raw (the CDR bytes go into the bag untouched); only biro/motor is decoded, for
-the speed that splits rides at parking. Reliable QoS, deep queues: the graph's publishers use the
+Subscriptions are raw (the CDR bytes go into the bag untouched); only biro/motor's speed is read
+(biro_ros.rawmsg), for the split of rides at parking. Reliable QoS, deep queues: the graph's publishers use the
 default reliable profile. With `discover_topics`, other topics of the node's namespace (or global
 ones) that appear, and whose type the typestore knows, are recorded too.
 
@@ -44,6 +44,7 @@ from biro_bringup.bagio import (
 from biro_ros import diagnostics as diag
 from biro_ros.noderunner import run_node
 from biro_ros.params import declare
+from biro_ros.rawmsg import MOTOR_STATE
 
 IGNORED_TOPICS = {"/rosout", "/parameter_events", "/clock"}
 SILENT_RESUBSCRIBE_S = 2.0  # a 50 Hz ride topic silent this long while the others flow: subscribe again
@@ -193,10 +194,12 @@ class RecorderNode(Node):
         else:
             t_ns = self.get_clock().now().nanoseconds
         if topic == self.speed_topic:
-            try:
-                speed = float(self.store.deserialize_cdr(data, msgtype).vehicle_speed_mps)
-            except Exception as exc:  # a garbled message is still recorded, just not used for splitting
-                self._error(f"{topic}: cannot decode for the speed ({exc})")
+            # read at its CDR offset (biro_ros.rawmsg), not deserialized: 50 a second, for one number
+            m = MOTOR_STATE.decode(data)
+            if m is not None:
+                speed = float(m.vehicle_speed_mps)
+            else:  # a garbled message is still recorded, just not used for splitting
+                self._error(f"{topic}: cannot decode for the speed")
         try:
             self.rec.on_message(topic, msgtype, data, t_ns, speed_mps=speed, header_ns=header)
         except Exception as exc:
