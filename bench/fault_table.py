@@ -51,6 +51,7 @@ STREAMS = {"elevation": "/biro/elevation", "dynamics": "/biro/energy", "mpc": "/
            "predictor": "/biro/range", "can_bridge": "/biro/motor"}
 ROUTE_NODES = ("mpc", "predictor")  # run only with --route: a scenario killing one replays with the ride's route
 RESTART_AIM_S = 3.0
+KILL_SLACK_S = 0.5  # ride s: a sample stamped this much before the ride clock at a kill may reach the restarted node
 SAVE_PERIOD_S = 0.2  # the dynamics node's state_save_period_s in these runs (wall time)
 
 
@@ -73,6 +74,21 @@ class Row:
     bag_readable: str = ""
     gap_wh: float = math.nan
     note: str = ""
+    counted_early_wh: float = 0.0  # dynamics: counted after its restore before its first estimate the observer saw
+    counted_before_kill_wh: float = 0.0  # dynamics: counted beyond what was driven after the kill (must be 0)
+
+
+@dataclass
+class DynGap:
+    """What a restarted dynamics node did not count (bus times s, energies Wh)."""
+
+    start: float  # the ride time of the state it restored (the ride's start if rejected)
+    end: float  # where its counting resumed: the counted energy, walked back on the log's power from `seen`
+    seen: float  # the stamp of its first estimate with measured power that the observer received
+    wh: float  # the log's energy over start..seen less what the node counted over it
+    counted_before_seen_wh: float  # what the node counted between its restore and `seen`
+    counted_before_kill_wh: float  # how much of that exceeds the log's energy from the kill to `seen` (0: honest)
+    blind_s: float  # from its first estimate seen after the restart to `seen` (estimates without battery data)
 
 
 @dataclass
@@ -150,6 +166,50 @@ def energy_wh(t: np.ndarray, p: np.ndarray, t_from: float = -math.inf, t_to: flo
     return float(np.trapezoid(pp, tt)) / 3600.0 if len(tt) > 1 else 0.0
 
 
+def dynamics_gap(energy: list, t_kill: float, saved: dict | None, ride_start: float, kill_bus: float,
+                 t_bus: np.ndarray, p_bus: np.ndarray) -> DynGap | None:
+    """The energy a dynamics node restarted at wall time `t_kill` did not count, from the estimates
+    seen (stamp s, measured J, arrival monotonic s, measured W) and the state it restored (`saved`,
+    None: rejected, its counters restart at zero from the ride's start).
+
+    The observer's first estimate after the restart is not the node's first: a restarted node is a
+    new DDS participant, and what it publishes before this process's reader has matched its new
+    writer reaches nobody here (seen: 1.5 s of wall time, 4.4 s of ride at 3x, at load 2). So the
+    gap is not taken up to the first estimate seen, which counted the stretch between twice; it is
+    the log's energy from the restored state's time to that estimate LESS what the node's counter
+    shows it counted meanwhile (its measured energy there minus the restored one). Where its counting
+    resumed is that count walked back on the log's power. A node cannot have counted what was driven
+    before its kill: anything counted beyond the log's energy from the kill is reported
+    (`counted_before_kill_wh`: counted twice, or made up by integrating back to the restored time)."""
+    after = [e for e in energy if e[2] > t_kill + 0.2]
+    new = [e for e in after if math.isfinite(e[3])] or after
+    if not new:
+        return None
+    seen, m1 = float(new[0][0]), float(new[0][1]) / 3600.0
+    start = float(saved["t_last"]) if saved else ride_start
+    m0 = float(saved.get("measured_energy_j", 0.0)) / 3600.0 if saved else 0.0
+    counted = m1 - m0
+    since_kill = energy_wh(t_bus, p_bus, kill_bus - KILL_SLACK_S, seen)
+    return DynGap(start=start, end=_walk_back(t_bus, p_bus, start, seen, counted), seen=seen,
+                  wh=energy_wh(t_bus, p_bus, start, seen) - counted, counted_before_seen_wh=counted,
+                  counted_before_kill_wh=max(0.0, counted - since_kill), blind_s=seen - float(after[0][0]))
+
+
+def _walk_back(t: np.ndarray, p: np.ndarray, lo: float, hi: float, wh: float) -> float:
+    """The latest time x in [lo, hi] with the log's energy over x..hi equal to `wh` (lo if none)."""
+    if wh <= 0.0:
+        return hi
+    inside = t[(t > lo) & (t < hi)]
+    xs = np.concatenate([[lo], inside, [hi]])
+    ps = np.interp(xs, t, p)
+    tail = np.concatenate([np.cumsum((0.5 * (ps[1:] + ps[:-1]) * np.diff(xs))[::-1])[::-1], [0.0]]) / 3600.0
+    for i in range(len(xs) - 2, -1, -1):  # tail[i]: energy over xs[i]..hi
+        if tail[i] >= wh:
+            f = (wh - tail[i + 1]) / (tail[i] - tail[i + 1]) if tail[i] > tail[i + 1] else 1.0
+            return float(xs[i + 1] - f * (xs[i + 1] - xs[i]))
+    return float(lo)
+
+
 def _children(pid: int) -> dict[int, str]:
     """The launcher's child processes: pid -> command line."""
     import psutil
@@ -201,6 +261,7 @@ class Observer:
         self.arrivals: dict[str, list[float]] = {n: [] for n in STREAMS}
         self.energy: list[tuple[float, float, float, float]] = []  # (stamp s, measured J, arrival, measured W)
         self.motor: list[tuple[float, float]] = []  # (arrival, stamp s) of every /biro/motor (the bridge's output)
+        self.deaf_until = {n: -math.inf for n in STREAMS}  # a node's output dropped until then (a late-matching reader)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
         types = {"/biro/energy": EnergyEstimate, "/biro/elevation": ElevationEstimate, "/biro/motor": MotorState}
@@ -220,6 +281,8 @@ class Observer:
         self.ride_t = m.clock.sec + 1e-9 * m.clock.nanosec
 
     def _on(self, node: str, m) -> None:
+        if time.monotonic() < self.deaf_until[node]:
+            return
         self.arrivals[node].append(time.monotonic())
         if node == "can_bridge":
             self.motor.append((self.arrivals[node][-1], m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec))
@@ -243,9 +306,12 @@ def _bags(record: Path) -> list[Path]:
 
 
 def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.0, name: str = "",
-                 out=print, launch_section: str = "") -> Run:
+                 out=print, launch_section: str = "", deaf_s: float = 0.0) -> Run:
     """Replay `log` through the graph, inject `faults`, and fill the table rows. `launch_section`:
-    a `biro_launch:` override of the graph YAML (e.g. the restart policy, to compare)."""
+    a `biro_launch:` override of the graph YAML (e.g. the restart policy, to compare). `deaf_s`:
+    after a dynamics kill, this process drops /biro/energy for that long (wall s), as when its
+    reader matches the restarted node's new writer late (what made the whole-suite run of
+    2026-12-24 count 3.7 Wh twice)."""
     workdir.mkdir(parents=True, exist_ok=True)
     record = workdir / "bags"
     state = workdir / "dyn_state.json"
@@ -291,6 +357,8 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                     except ValueError:
                         saved = None
                 kills.append((f, time.monotonic(), saved))
+                if deaf_s > 0 and "dynamics" in f.nodes:
+                    obs.deaf_until["dynamics"] = time.monotonic() + deaf_s
                 out(f"  killed {'+'.join(f.nodes)} at ride {f.at_s:.1f} s")
                 if f.corrupt_state and "dynamics" in f.nodes:
                     time.sleep(0.1)
@@ -332,24 +400,24 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                 row.state = restore_lines["dynamics"][n_dyn] if len(restore_lines["dynamics"]) > n_dyn \
                     else "(no restore line)"
                 row.state = _short_state(row.state)
-                # The gap: from the ride time of the state the node restores (its file at the kill;
-                # the counters since its last save die with it) to its first estimate after the restart
-                # with a measured power (a restored state rejected by the sanity check: the whole ride
-                # before is a gap). Estimates without battery data (its subscription not matched yet, or
-                # its samples not paired) count no measured energy: that stretch is part of the gap.
-                after = [e for e in energy if e[2] > t_kill + 0.2]
-                new = [e for e in after if math.isfinite(e[3])] or after
                 restored = row.state.startswith("yes")
-                a = float(saved["t_last"]) if restored and saved else float(t_bus[0])
-                if new:
-                    b = new[0][0]
-                    dyn_gaps.append((a, b))
-                    row.gap_wh = energy_wh(t_bus, p_bus, a, b)
-                    blind = b - after[0][0]
-                    blind_text = f", {blind:.1f} s of it estimated without battery data" if blind > 0 else ""
-                    row.note = (f"not counted: ride {a - ride0:.1f}-{b - ride0:.1f} s (saved state to first estimate "
-                                f"with measured power after the restart{blind_text}; ride clock at the kill "
-                                f"{f.at_s:.1f} s)")
+                g = dynamics_gap(energy, t_kill, saved if restored else None, float(t_bus[0]), ride0 + f.at_s,
+                                 t_bus, p_bus)
+                if g is not None:
+                    dyn_gaps.append((g.start, g.end))
+                    row.gap_wh = g.wh
+                    row.counted_early_wh = g.counted_before_seen_wh
+                    row.counted_before_kill_wh = g.counted_before_kill_wh
+                    blind_text = f", {g.blind_s:.1f} s of it estimated without battery data" if g.blind_s > 0 else ""
+                    seen_text = (f"; first estimate seen at {g.seen - ride0:.1f} s, the node had counted "
+                                 f"{g.counted_before_seen_wh:.2f} Wh since its restore"
+                                 if g.seen - g.end > 0.15 else "")
+                    row.note = (f"not counted: ride {g.start - ride0:.1f}-{g.end - ride0:.1f} s (saved state to the "
+                                f"first measured power counted after the restart{blind_text}{seen_text}; ride clock "
+                                f"at the kill {f.at_s:.1f} s)")
+                    if g.counted_before_kill_wh > 0:
+                        row.note += (f"; COUNTED {g.counted_before_kill_wh:.2f} Wh MORE than was driven after the "
+                                     "kill (counted twice or made up)")
             elif n == "recorder":
                 row.state = "previous bag repaired/closed" if all_readable else "previous bag unreadable"
                 k = _bag_gap(run.bags, bag_starts, ride0 + f.at_s)
@@ -538,6 +606,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-standby", action="store_true",
                     help="restart without the launcher's warm standbys (restart.standby false), to compare")
     ap.add_argument("--heartbeat", type=float, help="ros.heartbeat_period_s for the run (0: Fast DDS default 3 s)")
+    ap.add_argument("--deaf", type=float, default=0.0,
+                    help="after a dynamics kill, ignore /biro/energy for this long (wall s): a reader that "
+                    "matches the restarted node late (reproduces the double count of the old accounting)")
     ap.add_argument("--md", type=Path, help="also write the table as Markdown to this file")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (bags, launcher output)")
     args = ap.parse_args(argv)
@@ -564,7 +635,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.no_standby or args.heartbeat is not None:
                 section = "biro_launch:\n" + ("  restart: {standby: false}\n" if args.no_standby else "") + (
                     f"  ros: {{heartbeat_period_s: {args.heartbeat}}}\n" if args.heartbeat is not None else "")
-            run = run_scenario(log, faults, work, rate=args.rate, name=name, launch_section=section)
+            run = run_scenario(log, faults, work, rate=args.rate, name=name, launch_section=section,
+                               deaf_s=args.deaf)
             (work / "launch.out").write_text(run.output)
             (work / "energy.txt").write_text("".join(f"{a:.3f} {s:.3f} {e:.1f} {w:.1f}\n" for s, e, a, w in run.energy))
             rows += run.rows

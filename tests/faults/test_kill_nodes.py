@@ -8,7 +8,8 @@ frames. Every killed node is restarted and its output flows again; the dynamics 
 counters after the sanity check; every bag reads to its end and exports; every restart is a hand-over
 to the node's warm standby (biro_bringup.launcher); the energy the dynamics
 node missed while down is a reported gap, and measured + gap = the ride's total (nothing lost
-silently, nothing counted twice); the bags' energy + the recorder's gap = the log's.
+silently, nothing counted twice, also when this process sees the restarted node's first estimates
+late); the bags' energy + the recorder's gap = the log's.
 """
 
 from __future__ import annotations
@@ -42,7 +43,10 @@ def test_kill_9_one_by_one_then_two_at_once(tmp_path: Path) -> None:
     log = ft.make_ride_log(tmp_path, 100.0)
     t_bus, _p = ft.battery_series(log)
     [(name, faults)] = ft.scenarios(random.Random(13), float(t_bus[-1] - t_bus[0]), quick=True)
-    run = ft.run_scenario(log, faults, tmp_path / "run", rate=3.0, name=name)
+    # deaf_s: this process ignores /biro/energy for 2 s after the dynamics kill, as when its reader matches
+    # the restarted node's new writer late (the whole-suite failure of 2026-12-24: 3.7 Wh counted twice), so
+    # every run checks that the gap ends where the node counted again, not at the first estimate seen
+    run = ft.run_scenario(log, faults, tmp_path / "run", rate=3.0, name=name, deaf_s=2.0)
     print("\n" + ft.format_table(run.rows))
     assert run.launcher_rc == 0, run.output[-3000:]
     killed = [n for f in faults for n in f.nodes]
@@ -58,7 +62,10 @@ def test_kill_9_one_by_one_then_two_at_once(tmp_path: Path) -> None:
     dyn = next(r for r in run.rows if r.node == "dynamics")
     assert dyn.state.startswith("yes: resumed"), dyn.state
     assert dyn.gap_wh > 0.0  # the node was down while the car drove: that energy is a gap ...
-    # ... and measured + gap is the ride's total: not lost silently, not counted twice
+    # ... it counted nothing it had not seen (driven before its kill) ...
+    assert dyn.counted_before_kill_wh <= 0.05 + 0.01 * abs(dyn.counted_early_wh), dyn.note
+    # ... and measured + gap is the ride's total: not lost silently, not counted twice (the gap ends where
+    # the restarted node counted again, not at the first estimate this process saw: bench dynamics_gap)
     assert run.accounted_wh == pytest.approx(run.total_wh, abs=run.tolerance_wh)
     assert run.measured_wh < run.total_wh - 0.5 * dyn.gap_wh
     rec = next(r for r in run.rows if r.node == "recorder")
