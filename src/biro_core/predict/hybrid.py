@@ -182,6 +182,13 @@ class Plan:
     before: Estimate
     usable_j: float | None
     notes: list[str] = field(default_factory=list)
+    hybrid_j: float = 0.0  # the physics hybrid's whole-ride energy before the stack (before.energy_j / it: `stack`)
+
+    @property
+    def stack(self) -> float:
+        """The stack's ratio (before-ride estimate over the physics hybrid's): the rest of the route is
+        predicted as the whole was, so its plan is scaled by this."""
+        return self.before.energy_j / self.hybrid_j if self.hybrid_j > 0 else 1.0
 
 
 class Predictor:
@@ -276,23 +283,22 @@ class Predictor:
         widen = math.sqrt(1.0 + 1.0 / n) * (t_quantile(n - 1) / Z90) if n > 2 else 1.0
         self.sigma = max(MIN_SIGMA, float(np.sqrt(np.sum(resid**2) / (n - 1))) * widen) if n > 2 else PHYSICS_ONLY_SIGMA
         if n > 2:
-            # While driving, two estimates of the whole ride: (a) the energy used so far + the plan's rest,
-            # (b) the before-ride prediction. (a) carries the plan's phase error (a stop just behind or just
-            # ahead), (b) what the route could not tell. They are blended with the share driven as the weight
-            # of (a); the held-out errors of that blend give its spread per fraction, in units of the whole
-            # ride's prediction (a relative error of a rest that tends to 0 would explode). Measured, leave-
-            # one-trip-out on the i3 (bench/study_predict.py): least-squares weights learned on the plan alone
-            # (without the filter that corrects the rest) gave 13.9 / 11.7 / 7.0 % median at 10 / 25 / 50 %
-            # and 78-96 % calibration; the share driven 13.0 / 10.5 / 7.2 % and 85-96 %.
+            # While driving: the energy used so far + the rest of the route as the whole was predicted (the plan's
+            # rest, scaled by the stack's ratio `whole / hybrid`), against the before-ride prediction. Measured,
+            # leave-one-trip-out on the i3 (bench/study_predict.py): the ride so far carries little of the rest
+            # (the correlation of the rest's and the part driven's measured/planned ratios is 0.2-0.3 at 10-50 %
+            # and −0.4 at 75 %), so counting what was used in full and the plan for the rest (weight 1) beat
+            # blending it with the before-ride prediction by the share driven (see docs/predict.md).
             err_a, err_b = [], []
             for r, e, e_base, (drive_at, load_at) in kept:
-                whole = self.stacked(e * math.exp(self.bias), e_base)
-                planned = (self.drive_factor * drive_at + load_at) * math.exp(self.bias)
+                hybrid = e * math.exp(self.bias)
+                whole = self.stacked(hybrid, e_base)
+                planned = (self.drive_factor * drive_at + load_at) * math.exp(self.bias) * (whole / hybrid)
                 err_a.append(((r.measured_j - r.used_at) - (whole - planned)) / whole)
                 err_b.append(np.full(REST_FRACTIONS.size, (r.measured_j - whole) / whole))
             ea, eb = np.array(err_a), np.array(err_b)
             diff = ea - eb
-            w = REST_FRACTIONS.copy()
+            w = np.ones(REST_FRACTIONS.size)
             blended = eb + w * diff
             rms = np.sqrt(np.sum(blended**2, axis=0) / (n - 1)) * widen
             # a few rides make the spread at each fraction noisy: the envelope from the end (more left to drive
@@ -388,6 +394,7 @@ class Predictor:
                     cum_drive_j=np.array(cum_d), cum_road_j=np.array(cum_r), before=None,  # type: ignore[arg-type]
                     usable_j=self.model.profile.energy_j * soc / 100.0, notes=notes)
         e = self.nominal_rest(plan, 0.0, 0.0, np.zeros(3))
+        plan.hybrid_j = e
         if self.per_km is not None:
             e = self.stacked(e, per_km_energy(self.per_km, route))
         lo, hi = e * math.exp(-Z90 * self.sigma), e * math.exp(Z90 * self.sigma)

@@ -45,6 +45,7 @@ Q_AUX_W2_PER_S = 30.0**2  # how fast the extra aux load may change (a heater swi
 Q_ROAD_PER_S = 0.002**2
 Q_SPEED_PER_S = 0.004**2
 R_SPEED = 0.5**2  # one minute's pace against the plan: traffic lights make it noisy
+STATE_BAND = 3.0  # prior spreads of the aux and road-load states the forecast ignores (effective_states)
 CHECKPOINTS = (0.10, 0.25, 0.50, 0.75, 0.90)
 
 
@@ -103,27 +104,43 @@ class OnlineRefiner:
             out[i] = (self.predictor.nominal_rest(self.plan, d_now, t_now, xh) - e) / h
         return out
 
+    def effective_states(self) -> np.ndarray:
+        """The states as the forecast of the rest uses them: the pace in full; the extra aux load and the
+        road-load factor only beyond STATE_BAND prior spreads (soft threshold). Measured, leave-one-trip-out
+        on the i3 (bench/study_predict.py): extrapolating the early minutes' aux and road-load states over the
+        rest of the ride made the 10-25 % checkpoints worse (the cabin's warm-up and the town start do not
+        persist); a heater switched on, many spreads beyond anything the history showed, still counts."""
+        x = self.kf.x[:, 0].copy()
+        prior = np.sqrt(np.diag(self.p0))
+        for i in (0, 1):
+            band = STATE_BAND * prior[i]
+            x[i] = math.copysign(max(0.0, abs(x[i]) - band), x[i])
+        return x
+
     def estimate(self, t_now: float, d_now: float, used_j: float) -> Estimate:
         """The whole ride's energy: what was used so far plus the rest at the filtered states."""
-        x = self.kf.x[:, 0]
-        rest = max(0.0, self.predictor.nominal_rest(self.plan, d_now, t_now, x))
+        x = self.effective_states()
+        pred, plan = self.predictor, self.plan
+        k = plan.stack
+        rest = max(0.0, pred.nominal_rest(plan, d_now, t_now, x))
         # before + (used − planned so far, the part that counts: Predictor.used_deviation) + what the states
-        # change in the rest; with every deviation counted this is 'used so far + the rest'
-        fraction = min(1.0, d_now / self.plan.route.length_m)
-        rest_prior = max(0.0, self.predictor.nominal_rest(self.plan, d_now, t_now, np.zeros(3)))
-        before = self.plan.before.energy_j
-        counted, var_dev = self.predictor.used_deviation(fraction, used_j - (before - rest_prior), before)
-        total = max(before + counted + rest - rest_prior, used_j)
+        # change in the rest; the plan's rest is scaled by the stack's ratio (the rest predicted as the whole
+        # was), and with every deviation counted this is 'used so far + the rest'
+        fraction = min(1.0, d_now / plan.route.length_m)
+        rest_prior = max(0.0, pred.nominal_rest(plan, d_now, t_now, np.zeros(3)))
+        before = plan.before.energy_j
+        counted, var_dev = pred.used_deviation(fraction, used_j - (before - k * rest_prior), before)
+        total = max(before + counted + k * (rest - rest_prior), used_j)
         rest = total - used_j
-        j = self._jacobian(d_now, t_now)
+        j = k * self._jacobian(d_now, t_now)
         # the plan's held-out spread for the rest of the ride from here already holds the usual spread of
         # the loads and the pace (the states' prior): only the states' uncertainty beyond their prior adds
-        whole = self.plan.before.energy_j
+        whole = before
         excess = max(0.0, float(j @ (self.kf.P - self.p0) @ j))
-        var = (self.predictor.rest_sigma(fraction) * whole) ** 2 + excess + var_dev
+        var = (pred.rest_sigma(fraction) * whole) ** 2 + excess + var_dev
         sd = math.sqrt(max(var, 0.0))
         # range at this ride's predicted mean consumption (the rest's own would swing with each hill and stop)
-        rng = range_km(self.plan.usable_j, total, self.plan.route.length_m, used_j)
+        rng = range_km(plan.usable_j, total, plan.route.length_m, used_j)
         return Estimate(total, max(used_j, total - Z90 * sd), total + Z90 * sd, rng, fraction=fraction, t_s=t_now)
 
 
