@@ -129,3 +129,112 @@ def real_data() -> Callable[[str], Path]:
         return path
 
     return _need
+
+
+
+# --- process hygiene --------------------------------------------------------------------------
+# A process a test started and left running (a node that lost its SIGINT, a launcher not reaped)
+# keeps talking in this run's ROS domain: its /diagnostics, topics and services reach later tests,
+# which then fail for no fault of theirs (a whole-suite run lost five tests so). Each test's
+# descendants of the pytest process are compared before its set-up and after its teardown; one still
+# alive that the test started is named, killed and fails the test at teardown. Processes started while
+# a fixture of broader scope (module, session, ...) was set up are that fixture's to keep and stop,
+# and so are their descendants (a shared graph's nodes, restarted ones too).
+
+LEAK_GRACE_S = 5.0  # a process told to stop just before the test ended may take this long to go
+
+
+def _proc_table() -> dict[int, tuple[int, str, str]]:
+    """pid -> (parent pid, state letter, command line) of every process visible in /proc."""
+    table = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            rest = stat[stat.rindex(")") + 2:].split()  # the command name may hold spaces and ')'
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+        except (OSError, ValueError):
+            continue
+        table[int(d.name)] = (int(rest[1]), rest[0], cmd or stat[stat.index("(") + 1:stat.rindex(")")])
+    return table
+
+
+def _live_descendants(root: int) -> dict[int, tuple[int, str]]:
+    """pid -> (parent pid, command line) of the live (not zombie) descendants of `root`."""
+    table = _proc_table()
+    children: dict[int, list[int]] = {}
+    for pid, (ppid, _state, _cmd) in table.items():
+        children.setdefault(ppid, []).append(pid)
+    out, todo = {}, list(children.get(root, []))
+    while todo:
+        pid = todo.pop()
+        ppid, state, cmd = table[pid]
+        if state not in ("Z", "X"):
+            out[pid] = (ppid, cmd)
+        todo.extend(children.get(pid, []))
+    return out
+
+
+_BROAD_FIXTURE_PIDS: set[int] = set()  # started while a fixture of broader scope than a test was set up
+_PIDS_BEFORE_TEST: dict[str, set[int]] = {}
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_fixture_setup(fixturedef: pytest.FixtureDef, request: pytest.FixtureRequest):
+    if fixturedef.scope == "function":
+        return (yield)
+    before = set(_live_descendants(os.getpid()))
+    try:
+        return (yield)
+    finally:
+        _BROAD_FIXTURE_PIDS.update(set(_live_descendants(os.getpid())) - before)
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item):
+    _PIDS_BEFORE_TEST[item.nodeid] = set(_live_descendants(os.getpid()))
+    return (yield)
+
+
+def _leaked(before: set[int]) -> dict[int, tuple[int, str]]:
+    live = _live_descendants(os.getpid())
+    exempt = set(_BROAD_FIXTURE_PIDS)
+    changed = True
+    while changed:  # a broad fixture's process's descendants are that fixture's too
+        changed = False
+        for pid, (ppid, _cmd) in live.items():
+            if pid not in exempt and ppid in exempt:
+                exempt.add(pid)
+                changed = True
+    return {pid: v for pid, v in live.items() if pid not in before and pid not in exempt}
+
+
+@pytest.hookimpl(wrapper=True, trylast=True)
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None):
+    try:
+        return (yield)
+    finally:
+        _kill_leaked(item, _PIDS_BEFORE_TEST.pop(item.nodeid, set()))
+
+
+def _kill_leaked(item: pytest.Item, before: set[int]) -> None:
+    import signal
+    import time
+
+    left = _leaked(before)
+    deadline = time.monotonic() + LEAK_GRACE_S
+    while left and time.monotonic() < deadline:
+        time.sleep(0.1)
+        left = _leaked(before)
+    if not left:
+        return
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    _BROAD_FIXTURE_PIDS.difference_update(left)
+    names = "; ".join(f"pid {pid}: {cmd[:200]}" for pid, (_ppid, cmd) in sorted(left.items()))
+    pytest.fail(f"{item.nodeid} left {len(left)} process(es) running, killed now (they would talk in ROS "
+                f"domain {ROS_DOMAIN_ID} to later tests): {names}", pytrace=False)
