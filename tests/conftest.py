@@ -13,9 +13,12 @@ from __future__ import annotations
 import fcntl
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -131,6 +134,149 @@ def real_data() -> Callable[[str], Path]:
     return _need
 
 
+
+# --- one launched graph for several tests ----------------------------------------------------------
+# Starting the whole graph (a dozen node processes, each importing rclpy) and replaying a ride costs
+# ~30-50 s on this 2-core machine; the tests that only read what a plain replay published share one.
+
+
+FOXGLOVE_TOPICS = ("/biro/energy", "/biro/advice", "/biro/range")
+
+
+@dataclass(frozen=True)
+class FoxgloveSession:
+    """What a client speaking the Foxglove protocol got from the view while the graph ran."""
+
+    server_name: str  # serverInfo's name
+    channels: dict[str, dict]  # FOXGLOVE_TOPICS -> its advertised channel (schemaName, schema, ...)
+    messages: dict[str, list[tuple[int, bytes]]]  # topic -> (log time ns, CDR payload) of each messageData
+
+
+@dataclass(frozen=True)
+class GraphRun:
+    """What `biro launch --replay LOG --rate 5 --route ROUTE --record DIR --view --params PARAMS` left behind."""
+
+    csv: Path  # the simulated ride (biro simulate --csv): the ride's own truth
+    log: Path  # the same ride as a candump log (--can): what the graph replayed
+    route: Path  # the route taken from the ride itself, stop lines where it stood
+    bag: Path  # the one bag the recorder wrote
+    output: str  # the launcher's stdout + stderr
+    rate: float
+    ride_s: float  # the ride's bus seconds
+    foxglove: FoxgloveSession | BaseException | None  # None: the client never finished; an error: why it failed
+
+
+GRAPH_RATE = 5.0  # advice at 5 Hz of bus time needs the mpc node to keep up: 5x leaves room on a loaded CPU
+
+
+async def _foxglove_watch(port: int, deadline: float, stopped: Callable[[], bool]) -> FoxgloveSession:
+    """Connect as the Foxglove app does (serverInfo, advertise, one subscribe for FOXGLOVE_TOPICS, binary
+    messageData: opcode 1, uint32 subscription id, uint64 log time, CDR payload) until three messages of
+    each arrived, the server closed, or `deadline` (monotonic) passed; no connection before `stopped()`
+    or the deadline raises."""
+    import asyncio
+    import json
+    import struct
+    import time
+
+    import websockets
+
+    ws = None
+    while ws is None:
+        try:  # the SDK's server speaks the v1 protocol under the subprotocol name foxglove.sdk.v1
+            ws = await websockets.connect(f"ws://127.0.0.1:{port}",
+                                          subprotocols=["foxglove.websocket.v1", "foxglove.sdk.v1"])
+        except OSError:
+            if time.monotonic() > deadline or stopped():
+                raise
+            await asyncio.sleep(0.2)
+    channels: dict[str, dict] = {}
+    got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in FOXGLOVE_TOPICS}
+    by_sub: dict[int, str] = {}
+    info = ""
+    async with ws:
+        while time.monotonic() < deadline and not all(len(got[t]) >= 3 for t in FOXGLOVE_TOPICS):
+            try:
+                frame = await asyncio.wait_for(ws.recv(), timeout=1.0)
+            except TimeoutError:
+                continue
+            except websockets.ConnectionClosed:  # the replay ended and the graph stopped
+                break
+            if isinstance(frame, str):
+                msg = json.loads(frame)
+                if msg["op"] == "serverInfo":
+                    info = msg["name"]
+                elif msg["op"] == "advertise":
+                    for c in msg["channels"]:
+                        if c["topic"] in FOXGLOVE_TOPICS and c["topic"] not in channels:
+                            channels[c["topic"]] = c
+                    if len(channels) == len(FOXGLOVE_TOPICS) and not by_sub:  # one subscribe, for the three
+                        by_sub = {i: t for i, t in enumerate(FOXGLOVE_TOPICS, start=1)}
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": i, "channelId": channels[t]["id"]} for i, t in by_sub.items()]}))
+            elif frame[0] == 1:
+                sub, log_ns = struct.unpack_from("<IQ", frame, 1)
+                if sub in by_sub:
+                    got[by_sub[sub]].append((log_ns, bytes(frame[13:])))
+    return FoxgloveSession(info, channels, got)
+
+
+@pytest.fixture(scope="session")
+def ece15_graph(tmp_path_factory: pytest.TempPathFactory) -> GraphRun:
+    """ECE-15 (seed 3) simulated, its route from the ride (routefile.route_from_ride, stops=True), replayed
+    once through the whole graph with the mpc and predictor (--route) and the live view (--view, on a free
+    port, a Foxglove client watching it meanwhile), recorded; the dynamics node saves its state in this
+    run's own folder. Shared by tests/e2e/test_e2e_graph.py (energies against the offline evaluation),
+    tests/bringup/test_bringup_route_advice.py (advice and range) and tests/view/test_view_foxglove.py."""
+    import asyncio
+    import socket
+    import threading
+    import time
+
+    import yaml
+
+    from biro_core.cli import main
+    from biro_core.readers import load_ride
+    from biro_core.routefile import route_from_ride, write_route
+
+    if not _rclpy_available():
+        pytest.skip("rclpy is not importable: run `make setup`")
+    tmp = tmp_path_factory.mktemp("ece15_graph")
+    csv, log, route = tmp / "ride.csv", tmp / "ride.log", tmp / "route.csv"
+    assert main(["simulate", "--cycle", "ece15", "--seed", "3", "--csv", str(csv), "--can", str(log)]) == 0
+    write_route(route, route_from_ride(load_ride(csv), stops=True))
+    with socket.socket() as sock:  # parallel test runs must not share the view's 8765
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    params = tmp / "params.yaml"
+    params.write_text(yaml.safe_dump({"dynamics": {"ros__parameters": {"state_file": str(tmp / "dyn_state.json")}},
+                                      "view": {"ros__parameters": {"port": port}}}))
+    proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate",
+                             f"{GRAPH_RATE:g}", "--route", str(route), "--record", str(tmp / "rides"), "--view",
+                             "--params", str(params)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    session: list[FoxgloveSession | BaseException] = []
+
+    def watch() -> None:
+        try:
+            ended = lambda: proc.poll() is not None  # noqa: E731
+            session.append(asyncio.run(_foxglove_watch(port, time.monotonic() + 300.0, ended)))
+        except BaseException as e:  # noqa: BLE001 - handed to the tests that read it
+            session.append(e)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        output, _ = proc.communicate(timeout=400)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    watcher.join(timeout=30)
+    assert proc.returncode == 0, output[-3000:]
+    bags = sorted(p.parent for p in (tmp / "rides").glob("*/metadata.yaml"))
+    assert len(bags) == 1, bags
+    return GraphRun(csv, log, route, bags[0], output, GRAPH_RATE, float(load_ride(csv).columns["t_s"][-1]),
+                    session[0] if session else None)  # checked by the view's test, not by the others
 
 # --- process hygiene --------------------------------------------------------------------------
 # A process a test started and left running (a node that lost its SIGINT, a launcher not reaped)

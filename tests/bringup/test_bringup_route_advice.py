@@ -10,8 +10,6 @@ whenever a route is given, and for none without one. §8: /biro/range once a sec
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,31 +17,17 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from biro_core.cli import main
-from biro_core.readers import load_ride
-from biro_core.routefile import route_from_ride, write_route
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-# 5x: the graph's correctness (advice at 5 Hz of bus time, range once a second) with room for a CPU shared by
-# other work; the 10x throughput of the mpc node is bench/bench_mpc_node.py's figure, not a test's.
-REPLAY_RATE = "5"
 
 
 @pytest.fixture(scope="module")
-def replayed(tmp_path_factory) -> tuple[Path, Path, Path, float]:
-    """ECE-15 simulated, its route from the ride, replayed at REPLAY_RATE with --route and --record: (bag, route,
-    log, the ride's bus seconds). One launch for both tests."""
-    tmp_path = tmp_path_factory.mktemp("route_advice")
-    csv, log, route = tmp_path / "r.csv", tmp_path / "r.log", tmp_path / "route.csv"
-    assert main(["simulate", "--cycle", "ece15", "--csv", str(csv), "--can", str(log)]) == 0
-    write_route(route, route_from_ride(load_ride(csv), stops=True))
-    res = subprocess.run([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate", REPLAY_RATE,
-                          "--route", str(route), "--record", str(tmp_path / "rides")],
-                         capture_output=True, text=True, timeout=240)
-    assert res.returncode == 0, res.stderr[-3000:]
-    assert "started mpc" in res.stdout + res.stderr and "started predictor" in res.stdout + res.stderr
-    bags = sorted(p.parent for p in (tmp_path / "rides").glob("*/metadata.yaml"))
-    assert len(bags) == 1, bags
-    return bags[0], route, log, float(load_ride(csv).columns["t_s"][-1])
+def replayed(ece15_graph) -> tuple[Path, Path, Path, float]:
+    """ECE-15 simulated, its route from the ride, replayed at 5x with --route and --record, the launch shared
+    with tests/e2e (tests/conftest.py: ece15_graph; the 10x throughput of the mpc node is
+    bench/bench_mpc_node.py's figure, not a test's): (bag, route, log, the ride's bus seconds)."""
+    assert "started mpc" in ece15_graph.output and "started predictor" in ece15_graph.output
+    return ece15_graph.bag, ece15_graph.route, ece15_graph.log, ece15_graph.ride_s
 
 
 @pytest.mark.timeout(300)
