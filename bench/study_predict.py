@@ -221,12 +221,50 @@ def main() -> int:
         if errs:
             med, p90 = stats(errs)
             print(f"| {f * 100:.0f} % | {med:.1f} | {p90:.1f} |")
+    before_features(trips)
     soc_cost(trips, model.profile.energy_j)
     twizy(data_dir())
     if args.plots:
         plots(Path(args.plots), inside, range_err)
     print(f"\ntotal {time.time() - t0:.0f} s")
     return 0
+
+
+def before_features(trips: list[Trip]) -> None:
+    """What a route file can tell before the ride, beyond the ambient temperature: leave-one-trip-out, log(energy
+    per metre) by least squares on feature sets a route carries (trip length: longer trips hold more motorway;
+    elevation climb and net rise per metre; the start hour), |error| of the trip energy. Nothing of the held-out
+    trip but its route enters (no speed, no measured energy)."""
+    e = np.array([t.energy for t in trips])
+    length = np.array([t.route.length_m for t in trips])
+    temp = np.array([t.temp if t.temp is not None else np.nan for t in trips])
+    temp = np.where(np.isfinite(temp), temp, np.nanmean(temp))
+    climb, rise, hour = [], [], []
+    for t in trips:
+        z = t.route.elevation()
+        climb.append(0.0 if z is None else float(np.sum(np.maximum(np.diff(z), 0.0))) / t.route.length_m)
+        rise.append(0.0 if z is None else float(z[-1] - z[0]) / t.route.length_m)
+        start = t.route.start_utc
+        hour.append(12.0 if start is None else start.hour + start.minute / 60.0)
+    h = 2.0 * np.pi * np.array(hour) / 24.0
+    feats = {"temperature": temp, "below 16 °C": np.maximum(0.0, 16.0 - temp), "log length": np.log(length),
+             "climb per m": np.array(climb), "net rise per m": np.array(rise), "hour (sin)": np.sin(h),
+             "hour (cos)": np.cos(h)}
+    sets = [["temperature"], ["below 16 °C"], ["temperature", "log length"], ["temperature", "climb per m"],
+            ["temperature", "net rise per m"], ["temperature", "hour (sin)", "hour (cos)"], list(feats)]
+    y = np.log(e / length)
+    print("\n## Before the ride: what the route file tells, log(Wh/km) by least squares, leave-one-trip-out\n")
+    print("| features | median |error| % | p90 % |")
+    print("|---|---|---|")
+    for names in sets:
+        x = np.column_stack([np.ones(y.size)] + [feats[n] for n in names])
+        pred = []
+        for i in range(y.size):
+            m = np.arange(y.size) != i
+            coef = np.linalg.lstsq(x[m], y[m], rcond=None)[0]
+            pred.append(float(np.exp(x[i] @ coef) * length[i]))
+        med, p90 = stats(list((np.array(pred) - e) / e * 100.0))
+        print(f"| {' + '.join(names)} | {med:.1f} | {p90:.1f} |")
 
 
 def soc_cost(trips: list[Trip], usable_j: float) -> None:

@@ -1,7 +1,7 @@
-"""The predictor on real BMW i3 trips (TUM): one winter trip held out, the other winter trips as history.
+"""The predictor on real BMW i3 trips (TUM): winter trips held out, the other winter trips as history.
 
 Skips, naming BIRO_REAL_DATA, without the shared data. The full leave-one-trip-out over all 27 trips, with
-the issue's baselines, is bench/study_predict.py (~12 min); this is a ~30 s slice of it.
+the issue's baselines, is bench/study_predict.py (~2-6 min); this is a ~1.5 min slice of it.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from biro_core.routefile import route_from_ride
 pytestmark = pytest.mark.realdata
 WINTER = ["TripB02", "TripB03", "TripB05", "TripB06", "TripB11", "TripB17", "TripB18", "TripB19", "TripB20"]
 HELD_OUT = "TripB16"
+ALL_WINTER = [*WINTER, HELD_OUT, "TripB13"]
+EARLY = (0.10, 0.25, 0.50)
 
 
 def test_a_held_out_winter_trip_is_predicted_and_refined(real_data) -> None:
@@ -45,3 +47,25 @@ def test_a_held_out_winter_trip_is_predicted_and_refined(real_data) -> None:
     assert ests[-1].p05_j <= measured <= ests[-1].p95_j
     # range: the i3's pack at the trip's start SOC over the predicted consumption, a winter figure (60-200 km)
     assert 60.0 < before.range_km < 200.0
+
+
+def test_early_checkpoints_on_held_out_winter_trips(real_data) -> None:
+    """Each of the 11 winter trips held out, the other 10 as history: the energy used so far counts in full and
+    the aux / road-load states only beyond 3 prior spreads (online.effective_states). Measured on this slice:
+    mean |error| over the trips and the 10 / 25 / 50 % checkpoints 7.1 %, with the share-driven blend and every
+    state extrapolated (before e4b97a5) 9.6 %; the intervals hold 9-11 of the 11 trips at each checkpoint."""
+    folder = real_data("bmw_i3_tum")
+    model = Model(load_profile("bmw_i3"))
+    tels = {t: import_ride(folder / f"{t}.csv.gz", "tum-bmw-i3").telemetry for t in ALL_WINTER}
+    hist = {t: history_ride(tel, model) for t, tel in tels.items()}
+    errors, inside = [], np.zeros(len(EARLY), dtype=int)
+    for name, tel in tels.items():
+        predictor = Predictor(model).fit([h for t, h in hist.items() if t != name])
+        ests, measured = checkpoints(predictor, predictor.plan(route_from_ride(tel)), tel, EARLY)
+        assert [e.fraction for e in ests] == list(EARLY)
+        errors.append([abs(e.energy_j - measured) / measured for e in ests])
+        inside += [e.p05_j <= measured <= e.p95_j for e in ests]
+    err = np.array(errors)
+    print("winter slice, mean |error| at 10/25/50 %:", np.round(err.mean(axis=0) * 100, 1), "inside:", inside)
+    assert err.mean() < 0.08
+    assert np.all(inside >= 9), inside
