@@ -331,7 +331,8 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
     reader.start()
     t_bus, p_bus = battery_series(log)
     ride0 = float(t_bus[0])
-    kills: list[tuple[Fault, float, dict | None]] = []  # (fault, wall time of the kill, dynamics' saved state)
+    # (fault, monotonic time of the kill, its epoch time, dynamics' saved state)
+    kills: list[tuple[Fault, float, float, dict | None]] = []
     pending = sorted(faults, key=lambda f: f.at_s)
     bag_seen: dict[str, float] = {}  # bag folder -> when it first appeared (monotonic)
     try:
@@ -356,7 +357,7 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                         saved = json.loads(state.read_text())
                     except ValueError:
                         saved = None
-                kills.append((f, time.monotonic(), saved))
+                kills.append((f, time.monotonic(), time.time(), saved))
                 if deaf_s > 0 and "dynamics" in f.nodes:
                     obs.deaf_until["dynamics"] = time.monotonic() + deaf_s
                 out(f"  killed {'+'.join(f.nodes)} at ride {f.at_s:.1f} s")
@@ -384,7 +385,7 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
     dyn_gaps: list[tuple[float, float]] = []
     rec_gaps: list[tuple[float, float]] = []
     n_dyn = n_pred = 0
-    for f, t_kill, saved in kills:
+    for f, t_kill, epoch_kill, saved in kills:
         label = name or "+".join(f.nodes)
         for n in f.nodes:
             row = Row(label, n, f.at_s)
@@ -396,9 +397,10 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                 row.restarted_s = later[0] - t_kill if later else math.nan
             if n == "dynamics":
                 n_dyn += 1
-                # restore_lines[0] is the first start's
-                row.state = restore_lines["dynamics"][n_dyn] if len(restore_lines["dynamics"]) > n_dyn \
-                    else "(no restore line)"
+                # the first restore after the kill (its log line's stamp): a node killed again before its first
+                # sample never restored, and the next one restores the same saved state
+                row.state = next((ln for ln in restore_lines["dynamics"] if _log_epoch(ln) > epoch_kill),
+                                 "(no restore line)")
                 row.state = _short_state(row.state)
                 restored = row.state.startswith("yes")
                 g = dynamics_gap(energy, t_kill, saved if restored else None, float(t_bus[0]), ride0 + f.at_s,
@@ -475,6 +477,12 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                                      max(b for _a, b in bag_starts.values()))
     run.bag_accounted_wh = run.bag_wh + sum(energy_wh(t_bus, p_bus, a, b) for a, b in rec_gaps)
     return run
+
+
+def _log_epoch(line: str) -> float:
+    """The wall time (epoch s) of a ROS log line ("[INFO] [1798136463.790691704] [node]: ..."), else -inf."""
+    m = re.search(r"\[(\d{9,}\.\d+)\]", line)
+    return float(m.group(1)) if m else -math.inf
 
 
 def _dupes(motor: list[tuple[float, float]]) -> int:
@@ -601,7 +609,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--rate", type=float, default=3.0)
     ap.add_argument("--duration", type=float, default=100.0, help="ride length, s")
-    ap.add_argument("--only", help="one scenario: kill these nodes (comma-separated) at random moments")
+    ap.add_argument("--only", help="one scenario: kill these nodes (comma-separated) at once, mid-ride")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="with --only: kill them this many times, from a quarter of the ride on ...")
+    ap.add_argument("--every", type=float, default=18.0,
+                    help="... this many ride seconds apart (18 s at --rate 3: a node killed again 6 s after its "
+                    "restart, before the old 5 s standby delay plus its imports had prepared the next standby)")
+    ap.add_argument("--restart", default="",
+                    help="restart keys for the run, YAML flow mapping, e.g. '{standby_after_restart_s: 5}'")
     ap.add_argument("--scenario", help="only the scenarios of the matrix whose name contains this")
     ap.add_argument("--no-standby", action="store_true",
                     help="restart without the launcher's warm standbys (restart.standby false), to compare")
@@ -626,14 +641,20 @@ def main(argv: list[str] | None = None) -> int:
         if args.scenario:
             plan = [(n, f) for n, f in plan if args.scenario in n]
         if args.only:
-            plan = [(args.only, [Fault(0.5 * float(t_bus[-1] - t_bus[0]), tuple(args.only.split(",")))])]
+            dur = float(t_bus[-1] - t_bus[0])
+            at = [0.5 * dur] if args.repeat <= 1 else [0.25 * dur + i * args.every for i in range(args.repeat)]
+            plan = [(args.only if args.repeat <= 1 else f"{args.only} x{args.repeat}",
+                     [Fault(a, tuple(args.only.split(","))) for a in at])]
         for i, (name, faults) in enumerate(plan):
             print(f"scenario {name!r}:", flush=True)
             work = Path(tmp) / f"s{i}"
             work.mkdir(exist_ok=True)
             section = ""
-            if args.no_standby or args.heartbeat is not None:
-                section = "biro_launch:\n" + ("  restart: {standby: false}\n" if args.no_standby else "") + (
+            restart = args.restart.strip().strip("{}").strip()
+            if args.no_standby:
+                restart = ", ".join(filter(None, ["standby: false", restart]))
+            if restart or args.heartbeat is not None:
+                section = "biro_launch:\n" + (f"  restart: {{{restart}}}\n" if restart else "") + (
                     f"  ros: {{heartbeat_period_s: {args.heartbeat}}}\n" if args.heartbeat is not None else "")
             run = run_scenario(log, faults, work, rate=args.rate, name=name, launch_section=section,
                                deaf_s=args.deaf)

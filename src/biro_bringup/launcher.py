@@ -104,7 +104,8 @@ class GraphConfig:
     backoff_s: float = 0.5
     backoff_max_s: float = 2.0
     standby: bool = True  # keep a warm standby process per restartable node (biro_ros.noderunner)
-    standby_delay_s: float = 5.0  # a node's standby is prepared this long after it started
+    standby_delay_s: float = 5.0  # a node's standby is prepared this long after it started (its imports first)
+    standby_after_restart_s: float = 0.5  # ... and this long after a hand-over to its standby (no imports left)
     drain_s: float = 1.0
     sigint_timeout_s: float = 5.0
     sigterm_timeout_s: float = 3.0
@@ -254,6 +255,7 @@ def load_graph(path: str | Path = DEFAULT_GRAPH, override: dict | None = None) -
         backoff_max_s=_num(restart, "backoff_max_s", 2.0, f"{path}: restart"),
         standby=_flag(restart, "standby", True, f"{path}: restart"),
         standby_delay_s=_num(restart, "standby_delay_s", 5.0, f"{path}: restart"),
+        standby_after_restart_s=_num(restart, "standby_after_restart_s", 0.5, f"{path}: restart"),
         drain_s=_num(shutdown, "drain_s", 1.0, f"{path}: shutdown"),
         sigint_timeout_s=_num(shutdown, "sigint_timeout_s", 5.0, f"{path}: shutdown"),
         sigterm_timeout_s=_num(shutdown, "sigterm_timeout_s", 3.0, f"{path}: shutdown"),
@@ -523,11 +525,17 @@ class Supervisor:
                                   preexec_fn=_set_pdeathsig, stdin=subprocess.DEVNULL)
         self._started(c)
 
-    def _started(self, c: Child) -> None:
+    def _started(self, c: Child, handed_over: bool = False) -> None:
+        """A node runs. Its next standby is prepared `standby_delay_s` after a start from scratch (not
+        competing with the node's own imports), but `standby_after_restart_s` after a hand-over: that
+        node has nothing left to import, and a node killed again soon after (a second fault, a crash
+        loop's next death) otherwise found its next standby not started or still importing: 7-23 s
+        for such a second restart, docs/reliability.md)."""
         c.state = "running"
         c.next_start = None
         if self.preload_dir is not None and self._restartable(c) and c.standby is None:
-            c.standby_due = time.monotonic() + self.config.standby_delay_s
+            delay = self.config.standby_after_restart_s if handed_over else self.config.standby_delay_s
+            c.standby_due = time.monotonic() + delay
 
     def _restartable(self, c: Child) -> bool:
         """Every node but a replay source that cannot resume (restarted, it would replay the ride again
@@ -561,7 +569,7 @@ class Supervisor:
         except OSError:  # it died just now
             return False
         c.proc = sb
-        self._started(c)
+        self._started(c, handed_over=True)
         return True
 
     @staticmethod

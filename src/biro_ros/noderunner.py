@@ -164,10 +164,28 @@ def run_node(
 
 def wait_as_standby(stop: threading.Event, poll_s: float = 0.25) -> bool:
     """A warm standby's wait: preload the modules listed in $BIRO_PRELOAD_FILE (again whenever the
-    list changes), until stdin says "go" (True) or ends, or a stop signal comes (False)."""
+    list changes), until stdin says "go" (True) or ends, or a stop signal comes (False).
+
+    Stdin is looked at between two modules too: a standby told to go while still preloading (its
+    node killed again soon after the last hand-over, before this standby was ready) stops preloading
+    and becomes the node at once; the node's own imports then load what it needs, and only that,
+    instead of the whole list first."""
     path = os.environ.get(PRELOAD_ENV, "")
     seen_mtime = None
     fd = sys.stdin.fileno()
+    said: list[bytes] = []  # what stdin said (empty: nothing yet)
+
+    def spoke(timeout_s: float = 0.0) -> bool:
+        if not said:
+            try:
+                ready, _, _ = select.select([fd], [], [], timeout_s)
+            except (OSError, ValueError):  # no usable stdin: nobody can wake this standby
+                said.append(b"")
+                return True
+            if ready:
+                said.append(os.read(fd, 64))
+        return bool(said)
+
     while not stop.is_set():
         try:
             mtime = os.stat(path).st_mtime_ns if path else None
@@ -175,19 +193,16 @@ def wait_as_standby(stop: threading.Event, poll_s: float = 0.25) -> bool:
             mtime = None
         if mtime is not None and mtime != seen_mtime:
             seen_mtime = mtime
-            preload(path, stop)
-        try:
-            ready, _, _ = select.select([fd], [], [], poll_s)
-        except (OSError, ValueError):  # no usable stdin: nobody can wake this standby
-            return False
-        if ready:
-            return os.read(fd, 64).startswith(b"go")
+            preload(path, stop, until=spoke)
+        if spoke(poll_s):
+            return said[0].startswith(b"go")
     return False
 
 
-def preload(path: str, stop: threading.Event | None = None) -> int:
+def preload(path: str, stop: threading.Event | None = None, until: Callable[[], bool] | None = None) -> int:
     """Import every module named in the file that is not loaded yet (one that fails is skipped:
-    it fails again, with its real error, when the node imports it); returns how many were imported."""
+    it fails again, with its real error, when the node imports it), until `stop` is set or `until()`
+    says so (looked at between modules); returns how many were imported."""
     try:
         with open(path, encoding="utf-8") as f:
             names = f.read().split()
@@ -195,10 +210,10 @@ def preload(path: str, stop: threading.Event | None = None) -> int:
         return 0
     done = 0
     for name in names:
-        if stop is not None and stop.is_set():
-            break
         if name in sys.modules or name.startswith("__"):
             continue
+        if stop is not None and stop.is_set() or until is not None and until():
+            break
         try:
             importlib.import_module(name)
             done += 1

@@ -441,6 +441,45 @@ def test_a_killed_node_is_handed_over_to_its_warm_standby(tmp_path: Path) -> Non
 
 
 @pytest.mark.ros
+@pytest.mark.timeout(90)
+def test_a_node_killed_again_soon_after_a_hand_over_is_handed_over_again(tmp_path: Path) -> None:
+    """After a hand-over the next standby is prepared `standby_after_restart_s` later, not
+    `standby_delay_s` (which a start from scratch waits, its own imports first): a node killed again
+    before `standby_delay_s` is handed over to a standby again (told "go" while it may still be
+    importing, it becomes the node: noderunner.wait_as_standby), the back-off and limit unchanged."""
+    import re
+
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [_talker("victim", marker)],
+               restart={"max_restarts": 2, "window_s": 60, "backoff_s": 0.2, "backoff_max_s": 1.0,
+                        "standby_delay_s": 8.0, "standby_after_restart_s": 0.2})
+    with _launched(["--graph", str(g)]) as (p, lines):
+
+        def standby(k: int) -> int | None:
+            pids = [int(m.group(1)) for ln in list(lines)
+                    if (m := re.search(r"warm standby for victim prepared \(pid (\d+)\)", ln))]
+            return pids[k] if len(pids) > k else None
+
+        _wait_for(lambda: _pids(marker, "victim") and standby(0), 40, "the node and its first standby")
+        os.kill(_pids(marker, "victim")[0], signal.SIGKILL)
+        _wait_for(lambda: len(_pids(marker, "victim")) == 2, 20, "the first restart")
+        t_handover = time.monotonic()
+        # well before standby_delay_s (8 s): prepared 0.2 s after the hand-over
+        _wait_for(lambda: standby(1), 6, "the next standby, prepared soon after the hand-over")
+        assert time.monotonic() - t_handover < 6.0
+        second = standby(0)
+        assert second in _pids(marker, "victim")  # the first standby is the node now
+        os.kill(second, signal.SIGKILL)  # killed again at once: its next standby is still starting
+        _wait_for(lambda: len(_pids(marker, "victim")) == 3, 30, "the second restart")
+        assert standby(1) in _pids(marker, "victim")  # that standby became the node
+        assert p.poll() is None
+    out = "".join(lines)
+    assert p.returncode == 0, out
+    assert "victim was killed by SIGKILL; restarting in 0.2 s (restart 2/2, warm standby)" in out, out
+    assert f"restarted victim (pid {standby(1)}, warm standby), restart 2/2" in out, out
+
+
+@pytest.mark.ros
 @pytest.mark.timeout(60)
 def test_a_crash_looping_node_that_is_not_required_is_left_down_and_the_graph_goes_on(tmp_path: Path) -> None:
     marker = tmp_path / "m"

@@ -85,14 +85,15 @@ def test_signal_stops_node_process(tmp_path: Path, sig: signal.Signals) -> None:
     assert "Traceback" not in err and "RCLError" not in err, err
 
 
-def _standby(tmp_path: Path, preload: list[str]) -> tuple[subprocess.Popen, Path, Path]:
+def _standby(tmp_path: Path, preload: list[str], **env: str) -> tuple[subprocess.Popen, Path, Path]:
     """A testing node started as a warm standby (BIRO_STANDBY=1) with a module list to preload."""
     from biro_ros.noderunner import PRELOAD_ENV, STANDBY_ENV, block_stop_signals
 
     marker, listing = tmp_path / "m", tmp_path / "node.modules"
     listing.write_text("\n".join(preload) + "\n")
     p = subprocess.Popen([sys.executable, "-m", "biro_bringup.testing_nodes", "--ros-args", "-p",
-                          f"marker_dir:={marker}"], env={**os.environ, STANDBY_ENV: "1", PRELOAD_ENV: str(listing)},
+                          f"marker_dir:={marker}"],
+                         env={**os.environ, STANDBY_ENV: "1", PRELOAD_ENV: str(listing), **env},
                          stdin=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=block_stop_signals)
     return p, marker, listing
 
@@ -123,6 +124,49 @@ def test_a_warm_standby_preloads_waits_and_becomes_the_node_on_go(tmp_path: Path
             time.sleep(0.05)
         names = listing.read_text().split()
         assert "_decimal" in names and "rclpy" in names
+        os.kill(p.pid, signal.SIGINT)
+        p.stdin.close()
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    err = p.stderr.read()
+    assert p.returncode == 0, err
+    assert "Traceback" not in err, err
+
+
+@pytest.mark.timeout(90)
+def test_a_standby_told_to_go_while_preloading_becomes_the_node_without_the_rest_of_its_list(
+        tmp_path: Path) -> None:
+    """A node killed again soon after a hand-over finds its next standby still importing: "go" must
+    make it the node at once (its own imports load what it needs), not after the whole list. The list
+    here is 20 modules taking 1 s each to import (a sleep: the same on a loaded machine); "go" comes
+    once the second has started; the node must be built before the list's last module is imported,
+    and the standby must import no module of the list after it."""
+    pkg = tmp_path / "slowmods"
+    pkg.mkdir()
+    done = tmp_path / "imported"
+    done.mkdir()
+    names = [f"biro_slow_{k:02d}" for k in range(20)]
+    for n in names:
+        (pkg / f"{n}.py").write_text(f"import pathlib, time\npathlib.Path({str(done / n)!r}).touch()\n"
+                                     "time.sleep(1.0)\n")
+    p, marker, _listing = _standby(tmp_path, names, PYTHONPATH=os.pathsep.join(
+        [str(pkg), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    try:
+        deadline = time.monotonic() + 60
+        while not (done / names[1]).exists() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        assert (done / names[1]).exists(), "the standby did not start preloading"
+        p.stdin.write("go\n")
+        p.stdin.flush()
+        while not list(marker.glob("*")) and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        imported_when_built = sorted(x.name for x in done.iterdir())
+        assert [m.suffix for m in marker.glob("*")] == [f".{p.pid}"], "go did not build the node"
+        assert names[-1] not in imported_when_built, f"it preloaded the whole list first: {imported_when_built}"
+        time.sleep(1.5)
+        assert sorted(x.name for x in done.iterdir()) == imported_when_built, "it went on preloading as the node"
         os.kill(p.pid, signal.SIGINT)
         p.stdin.close()
         p.wait(timeout=10)

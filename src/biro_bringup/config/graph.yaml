@@ -24,6 +24,7 @@ restart:                              # for nodes that die (required or not: see
   backoff_max_s: 2.0                  #   capped at backoff_max_s (a crash loop still ends at max_restarts)
   standby: true                       # a warm standby per node (imports done, not in the graph): a restart is ~0.1 s of CPU
   standby_delay_s: 5.0                #   prepared this long after the node started (not competing with the start-up)
+  standby_after_restart_s: 0.5        #   and this long after a hand-over (nothing left to import): a node killed again soon is fast too
   startup_timeout_s: 30.0             # replay: wait this long for the nodes before starting the source
   replay_start_delay_s: 3.0           # replay: the source then waits this long (DDS endpoint matching)
 
