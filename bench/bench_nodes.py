@@ -9,6 +9,9 @@ issue 10), and <= 5 MB RSS growth over a one-hour ride at 10x.
         # one replay of a given log (behaviour before/after a change: its final energies)
     .venv/bin/python bench/bench_nodes.py --ride-1x 120 --ride-10x 0 --profile dynamics,can_bridge --profile-dir P
         # and py-spy (--native) on those nodes for 30 s after the warm-up: P/NODE_RATEx.txt, summarized
+    .venv/bin/python bench/bench_nodes.py --inprocess dynamics --rate 10 --ride-10x 3600 [--trace]
+        # that node in this process (the graph launched beside it, its own copy of the node too), with
+        # Python's garbage collections counted and timed, and with --trace tracemalloc: what grows
 
 The ride is simulated (bench/fault_table.make_ride_log: 6..14 m/s, no long stop) and its route file
 (contract section 8) made from it as a planner would know it (biro_core.routefile.route_from_ride, a
@@ -213,6 +216,103 @@ def log_span_s(log: Path) -> float:
     return last - first
 
 
+NODE_CLASSES = {"dynamics": ("biro_dynamics.node", "DynamicsNode"),
+                "elevation": ("biro_elevation.node", "ElevationNode"),
+                "recorder": ("biro_bringup.recorder", "RecorderNode")}
+
+
+def _rss_mb() -> float:
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def inprocess(name: str, log: Path, rate: float, ride_s: float, work: Path, trace: bool) -> None:
+    """Run node `name` in this process beside a launched replay of `log` (which has its own copy of the node,
+    no --record: an in-process recorder is the recording); print its CPU, its garbage collections (count and
+    time per generation) and RSS over the ride after the warm-up, and with `trace` what tracemalloc saw grow."""
+    import gc
+    import tracemalloc
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from biro_ros.noderunner import make_executor
+
+    stats = {g: [0, 0.0] for g in range(3)}
+    t_gc = [0.0]
+
+    def on_gc(phase: str, info: dict) -> None:
+        if phase == "start":
+            t_gc[0] = time.perf_counter()
+        else:
+            st = stats[info["generation"]]
+            st[0] += 1
+            st[1] += time.perf_counter() - t_gc[0]
+
+    if trace:
+        tracemalloc.start(10)
+    rclpy.init()
+    mod, cls = NODE_CLASSES[name]
+    overrides = [Parameter("use_sim_time", value=True)]
+    if name == "recorder":
+        overrides.append(Parameter("output_dir", value=str(work / "inprocess_rides")))
+    node = getattr(importlib.import_module(mod), cls)(parameter_overrides=overrides)
+    ex = make_executor(None)
+    ex.add_node(node)
+    cmd = [sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(log), "--rate", str(rate)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    wall = ride_s / rate
+    t0 = warm = None
+    try:
+        while proc.poll() is None:
+            ex.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if t0 is None and any("can_bridge" in ln and "publishing" in ln for ln in lines):
+                t0 = now
+            if t0 is None:
+                continue
+            if warm is None and now - t0 >= 0.2 * wall:
+                gc.callbacks.append(on_gc)
+                warm = (now, time.process_time(), _rss_mb(), tracemalloc.take_snapshot() if trace else None)
+                print(f"warm: RSS {warm[2]:.1f} MB, load {_load()}", flush=True)
+            if now - t0 >= wall:
+                break
+        if warm is None:
+            raise SystemExit("the replay ended before its warm-up: " + "".join(lines[-20:]))
+        now, cpu, rss = time.monotonic(), time.process_time(), _rss_mb()
+        gc.callbacks.remove(on_gc)
+        span = now - warm[0]
+        print(f"{name} in process, {rate:g}x, {0.8 * ride_s:.0f} s of ride after the warm-up ({span:.0f} s wall): "
+              f"CPU {100.0 * (cpu - warm[1]) / span:.1f} % of a core (with this process's spinning and tracing), "
+              f"RSS {warm[2]:.1f} -> {rss:.1f} MB ({rss - warm[2]:+.2f}), load {_load()}")
+        for g, (n, t) in stats.items():
+            print(f"  gc generation {g}: {n} collections, {1e3 * t:.1f} ms ({100.0 * t / span:.2f} % of a core), "
+                  f"{1e6 * t / max(n, 1):.0f} us each")
+        print(f"  gc objects tracked now: {len(gc.get_objects())}")
+        if trace:
+            cur, peak = tracemalloc.get_traced_memory()
+            print(f"  tracemalloc: traced {cur / 1e6:.2f} MB (peak {peak / 1e6:.2f}); growth since the warm-up:")
+            for st in tracemalloc.take_snapshot().compare_to(warm[3], "traceback")[:8]:
+                print(f"  {st.size_diff / 1e3:+9.1f} kB {st.count_diff:+7d} blocks")
+                for ln in st.traceback.format()[-8:]:
+                    print("      " + ln)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=60)
+        close = getattr(node, "close", None)
+        if close is not None:
+            close()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+
+
 def _load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -230,6 +330,10 @@ def main(argv: list[str] | None = None) -> int:
                     "(env PY_SPY: its path); adds its own load to the CPU figures")
     ap.add_argument("--profile-dir", default=".", help="where the raw profiles go")
     ap.add_argument("--profile-s", type=float, default=30.0, help="seconds of each profile")
+    ap.add_argument("--inprocess", default="", choices=["", *NODE_CLASSES], help="run this node in this process "
+                    "(garbage collections, RSS, --trace: tracemalloc) beside a launched replay at --rate of a "
+                    "--ride-10x s ride")
+    ap.add_argument("--trace", action="store_true", help="with --inprocess: tracemalloc (slows the node)")
     args = ap.parse_args(argv)
     profile = tuple(n for n in args.profile.split(",") if n)
     unknown = set(profile) - set(NODES)
@@ -239,6 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     import conftest  # noqa: F401 - a ROS domain of our own (flock), LOCALHOST, a temp log dir
 
     ft = _fault_table()
+    if args.inprocess:
+        with tempfile.TemporaryDirectory(prefix="biro-bench-nodes-") as tmp:
+            log = Path(args.log).resolve() if args.log else ft.make_ride_log(Path(tmp), args.ride_10x)
+            ride_s = log_span_s(log) if args.log else args.ride_10x
+            inprocess(args.inprocess, log, args.rate, ride_s, Path(tmp), args.trace)
+        return 0
     print(f"load average before: {_load()} on {os.cpu_count()} cores (CPU % is CPU time, not a share of a busy "
           "machine)", flush=True)
     rows = []
