@@ -56,8 +56,9 @@ DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 ROLES = ("", "can_source", "bag_source", "recorder", "route_consumer", "view")
 LAUNCH_SECTION = "biro_launch"  # section of a --params file that overrides the graph YAML
 # Replay sources that can resume a replay (the graph's `resume:` wins): the CAN bridge keeps its position
-# in `resume_file` (biro_can_bridge.resume), so restarted it publishes no frame twice.
-RESUME_PARAMS = {"biro_can_bridge.node": "resume_file"}
+# in `resume_file` (biro_can_bridge.resume), the bag player in its own (biro_bringup.player), so restarted
+# they publish nothing twice.
+RESUME_PARAMS = {"biro_can_bridge.node": "resume_file", "biro_bringup.player": "resume_file"}
 
 
 @dataclass
@@ -390,6 +391,8 @@ def plan(
                 continue
             s.overrides.update(bag_path=str(replay_path), rate=float(rate), start_delay_s=config.replay_start_delay_s)
             s.required = True
+            if s.resume and state_dir is not None:  # this run's own file (removed by launch() at a fresh start)
+                s.overrides[s.resume] = str(Path(state_dir).resolve() / f"{s.name}_resume.json")
         if mode != "live":
             # Replay: everyone but the source runs on the ride's clock (/clock from the bridge's
             # bus time or the player's bag time), so their timers tick in ride time at any --rate.

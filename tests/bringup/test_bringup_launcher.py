@@ -157,22 +157,24 @@ def test_replay_state_is_the_runs_own_and_live_state_the_cars(tmp_path: Path) ->
 
 
 def test_a_log_replay_gives_the_bridge_a_resume_file_of_its_own_run(tmp_path: Path) -> None:
-    """A bridge killed during a log replay resumes from its resume file (biro_can_bridge.resume): the
-    file is the run's own; a bag replay (the player cannot resume) and a live graph get none."""
+    """A bridge killed during a log replay resumes from its resume file (biro_can_bridge.resume), and
+    the bag player killed during a bag replay from its own (biro_bringup.player): each file is the
+    run's own; a live graph gets none."""
     log = tmp_path / "ride.log"
     log.write_text("(0.0) can0 100#00\n")
     cfg = load_graph()
     assert {n.name: n.resume for n in cfg.nodes}["can_bridge"] == "resume_file"
+    assert {n.name: n.resume for n in cfg.nodes}["bag_player"] == "resume_file"
     by = {s.name: s for s in plan(cfg, replay=log, state_dir=tmp_path / "st", available=lambda m: True,
                                   warn=lambda t: None)}
     assert by["can_bridge"].overrides["resume_file"] == str((tmp_path / "st" / "can_bridge_resume.json").resolve())
     live = {s.name: s for s in plan(cfg, state_dir=tmp_path / "st", available=lambda m: True, warn=lambda t: None)}
-    assert "resume_file" not in live["can_bridge"].overrides
+    assert not any(s.resume and s.resume in s.overrides for s in live.values())
     (tmp_path / "bag").mkdir()
     (tmp_path / "bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
     bag = {s.name: s for s in plan(cfg, replay=tmp_path / "bag", state_dir=tmp_path / "st",
                                    available=lambda m: True, warn=lambda t: None)}
-    assert not any(s.resume and s.resume in s.overrides for s in bag.values())
+    assert bag["bag_player"].overrides["resume_file"] == str((tmp_path / "st" / "bag_player_resume.json").resolve())
     with pytest.raises(BiroInputError, match="resume"):
         load_graph(_graph(tmp_path, [{"name": "a", "module": TEST_NODE, "resume": "not a name"}]))
 
@@ -551,6 +553,46 @@ def test_replay_end_stops_graph_with_exit_0(tmp_path: Path) -> None:
     assert "restarting" not in out and "DDS is OPEN" not in out  # LOCALHOST, no peers: nothing to warn of
     assert not any(_alive(pid) for pid in _pids(marker, "other"))
     assert time.monotonic() - t0 < 30
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_a_bag_player_killed_during_a_bag_replay_resumes_it_and_the_graph_goes_on(tmp_path: Path) -> None:
+    """`biro launch --replay BAG`: a kill -9 of the player used to stop the graph (exit 1); now it is
+    restarted (a hand-over when its standby is ready) and resumes the bag from its resume file
+    (biro_bringup.player), and the replay ends normally (exit 0) with the bag played to its end."""
+    import re
+
+    from test_bringup_export import make_bag
+
+    bag = make_bag(tmp_path / "rides", seconds=30.0)
+    marker = tmp_path / "m"
+    g = _graph(tmp_path, [{"name": "bag_player", "module": "biro_bringup.player", "role": "bag_source"},
+                          _talker("other", marker)],
+               restart={"max_restarts": 2, "window_s": 60, "backoff_s": 0.2, "backoff_max_s": 1.0,
+                        "replay_start_delay_s": 0.2, "standby_delay_s": 0.5})
+    params = tmp_path / "params.yaml"  # nobody subscribes here: do not wait 10 s for a subscriber
+    params.write_text("bag_player:\n  ros__parameters:\n    wait_subscribers_s: 0.2\n")
+    rec = tmp_path / "rec"  # the run's state (the player's resume file) goes to rec/run_state_*
+    with _launched(["--graph", str(g), "--replay", str(bag), "--rate", "3", "--params", str(params),
+                    "--record", str(rec)]) as (p, lines):
+
+        def player_pid() -> int | None:
+            pids = [int(m.group(1)) for ln in list(lines) if (m := re.search(r"started bag_player \(pid (\d+)", ln))]
+            return pids[-1] if pids else None
+
+        _wait_for(lambda: player_pid() and list(rec.glob("run_state_*/bag_player_resume.json")), 60,
+                  "the player publishing (its first promise saved)")
+        _wait_for(lambda: any("warm standby for bag_player prepared" in ln for ln in list(lines)), 30,
+                  "the player's standby")
+        os.kill(player_pid(), signal.SIGKILL)
+        _wait_for(lambda: p.poll() is not None, 60, "the end of the replay")
+    out = "".join(lines)
+    assert "bag_player was killed by SIGKILL; restarting in 0 s" in out, out
+    assert "[bag_player]: resumed the replay of" in out, out
+    assert "bag_player finished the replay" in out, out
+    assert p.returncode == 0, out
+    assert re.search(r"end of bag: \d+ messages published \(\d+ skipped: played before the restart\)", out), out
 
 
 @pytest.mark.ros
