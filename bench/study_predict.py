@@ -151,6 +151,7 @@ def main() -> int:
     inside: dict[str, list[bool]] = {}
     range_err: list[tuple[float, float]] = []
     alphas: list[float] = []
+    persist: list[tuple] = []  # (fraction, measured, used, distance, route length, planned so far, planned rest, stack)
     fam_err: dict[str, list[float]] = {f: [] for f in families}
     fam_seg: dict[str, tuple[list, list]] = {f: ([], []) for f in families}
     for i, test in enumerate(trips):
@@ -171,7 +172,12 @@ def main() -> int:
             alphas.append(pred.alpha)
             inside.setdefault("before", []).append(plan.before.p05_j <= test.energy <= plan.before.p95_j)
             for f in CHECKPOINTS:
-                est = refine(pred, plan, test.cut(f, model))
+                part = test.cut(f, model)
+                est = refine(pred, plan, part)
+                used, dist = test.used_at(f)
+                rest0 = pred.nominal_rest(plan, dist, part.duration_s, np.zeros(3))
+                persist.append((f, test.energy, used, dist, test.route.length_m, plan.hybrid_j - rest0, rest0,
+                                plan.stack))
                 key = f"hybrid at {f * 100:.0f} %"
                 row[key] = (est.energy_j - test.energy) / test.energy * 100.0
                 inside.setdefault(key, []).append(est.p05_j <= test.energy <= est.p95_j)
@@ -221,6 +227,7 @@ def main() -> int:
         if errs:
             med, p90 = stats(errs)
             print(f"| {f * 100:.0f} % | {med:.1f} | {p90:.1f} |")
+    persistence(persist)
     before_features(trips)
     soc_cost(trips, model.profile.energy_j)
     twizy(data_dir())
@@ -228,6 +235,35 @@ def main() -> int:
         plots(Path(args.plots), inside, range_err)
     print(f"\ntotal {time.time() - t0:.0f} s")
     return 0
+
+
+def persistence(rows: list[tuple]) -> None:
+    """What the ride so far tells of the rest, per checkpoint: the correlation of log(measured / planned) of the
+    rest with that of the part driven (the plan: the physics hybrid at x = 0, held out), and the leave-one-trip-
+    out weight w of the guess-o-meter's rest (energy so far per metre × the metres left) against the plan's rest
+    scaled by the stack (w in [0, 1], least squares on the other trips), with the |error| of both."""
+    print("\n## While driving: does the ride so far predict the rest? (plan at x = 0, leave-one-trip-out)\n")
+    print("| checkpoint | corr. of log(measured/planned): rest vs so far | w guess-o-meter (median) | "
+          "used + stack × plan's rest: median / p90 % | used + blend with w: median / p90 % |")
+    print("|---|---|---|---|---|")
+    for f in CHECKPOINTS:
+        a = np.array([r[1:] for r in rows if r[0] == f], dtype=float)
+        e, used, dist, length, so_far, rest, k = a.T
+        ok = (e - used > 0) & (so_far > 0) & (rest > 0) & (used > 0)
+        corr = float(np.corrcoef(np.log((e - used)[ok] / rest[ok]), np.log(used[ok] / so_far[ok]))[0, 1])
+        plan_rest = k * rest
+        guess_rest = used / np.maximum(dist, 1.0) * (length - dist)
+        dv, u = (guess_rest - plan_rest) / e, (e - used - plan_rest) / e
+        ws, blend = [], []
+        for i in range(e.size):
+            m = np.arange(e.size) != i
+            w = float(np.clip(np.sum(dv[m] * u[m]) / max(float(np.sum(dv[m] ** 2)), 1e-12), 0.0, 1.0))
+            ws.append(w)
+            blend.append(used[i] + plan_rest[i] + w * (guess_rest[i] - plan_rest[i]))
+        plain = stats(list((used + plan_rest - e) / e * 100.0))
+        mixed = stats(list((np.array(blend) - e) / e * 100.0))
+        print(f"| {f * 100:.0f} % | {corr:+.2f} | {np.median(ws):.2f} | {plain[0]:.1f} / {plain[1]:.1f} | "
+              f"{mixed[0]:.1f} / {mixed[1]:.1f} |")
 
 
 def before_features(trips: list[Trip]) -> None:
