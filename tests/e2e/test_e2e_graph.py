@@ -2,7 +2,9 @@
 bag -> biro export; the dynamics node's energies equal the offline evaluation of the same ride, the
 measured energy integrated straight from the log's BMS frames (V·I, trapezoid; decoded here with
 cantools, not the bridge's codec) and the contract's physics written again (tests/reference_physics.py);
-a dynamics node killed with SIGKILL mid-replay is restarted and resumes its counters."""
+that replay is the one tests/conftest.py's ece15_graph shares with the route-advice and Foxglove tests
+(5x, with --route and --view: the mpc, predictor and view do not touch the energies). A dynamics node
+killed with SIGKILL mid-replay (a replay of its own) is restarted and resumes its counters."""
 
 from __future__ import annotations
 
@@ -89,6 +91,14 @@ def reference_energy_j(csv: Path) -> float:
     return rp.run(t, v, np.gradient(v, t), np.zeros_like(t), soc0=c["soc_pct"][0] / 100.0).energy_j
 
 
+# The kill test replays at 4x: at 8x, on a loaded machine (load 14), the dynamics node's published estimates
+# fell 25 s of ride behind the counters it saved, and the continuity check compared the two. Its replay is
+# most of its time, so it replays the ride's first KILL_RIDE_S only: the kill comes ~35 s into the ride, the
+# restart ~10 s later, and the rest is enough ride after it for the total.
+KILL_RATE = 4.0
+KILL_RIDE_S = 120.0
+
+
 def params_with_state(tmp: Path) -> Path:
     """A parameter file giving the dynamics node a state file of this test's own."""
     p = tmp / "params.yaml"
@@ -99,6 +109,8 @@ def params_with_state(tmp: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def ride_log(tmp_path_factory):
+    """ECE-15 (seed 3) as a candump log, the ride tests/conftest.py's ece15_graph replays (simulated here
+    again, in 3 s, so that the kill test alone does not launch the shared graph)."""
     tmp = tmp_path_factory.mktemp("e2e")
     res = biro("simulate", "--cycle", "ece15", "--seed", "3", "--csv", tmp / "ride.csv", "--can", tmp / "ride.log")
     assert res.returncode == 0, res.stderr
@@ -106,20 +118,17 @@ def ride_log(tmp_path_factory):
 
 
 @pytest.mark.timeout(400)
-def test_replayed_graph_matches_offline_evaluation(ride_log, tmp_path):
-    res = biro("launch", "--replay", ride_log, "--rate", "10", "--record", tmp_path / "bags",
-               "--params", params_with_state(tmp_path), timeout=360)
-    assert res.returncode == 0, res.stderr[-2000:]
-    bags = sorted(p.parent for p in (tmp_path / "bags").glob("**/metadata.yaml"))
-    assert bags
+def test_replayed_graph_matches_offline_evaluation(ece15_graph, tmp_path):
+    """The shared replay (5x, with --route and --record; tests/conftest.py: ece15_graph)."""
+    bag = ece15_graph.bag
     out = tmp_path / "export.csv"
-    res = biro("export", bags[0], "--csv", out)
+    res = biro("export", bag, "--csv", out)
     assert res.returncode == 0, res.stderr
     e_model, e_meas = offline(out)
-    last, n = last_energy(bags[0])
+    last, n = last_energy(bag)
     assert n >= 5  # published on a wall-clock timer: how many depends on the machine, not on the ride
-    e_frames = frames_energy_j(ride_log)
-    e_ref = reference_energy_j(ride_log.with_suffix(".csv"))
+    e_frames = frames_energy_j(ece15_graph.log)
+    e_ref = reference_energy_j(ece15_graph.csv)
     print(f"\nlive: measured {last.measured_energy_j / 1e3:.2f} kJ, modeled {last.modeled_energy_j / 1e3:.2f} kJ; "
           f"BMS frames V·I {e_frames / 1e3:.2f} kJ; export measured {e_meas / 1e3:.2f} kJ, offline model "
           f"{e_model / 1e3:.2f} kJ; reference physics {e_ref / 1e3:.2f} kJ")
@@ -128,6 +137,14 @@ def test_replayed_graph_matches_offline_evaluation(ride_log, tmp_path):
     # not the same code: the battery's own frames, and the contract's physics written again
     assert last.measured_energy_j == pytest.approx(e_frames, rel=0.005)
     assert last.modeled_energy_j == pytest.approx(e_ref, rel=0.005)  # measured 0.13 %; rolling x 1.05 is 3 %
+
+
+def first_seconds(log: Path, seconds: float, out: Path) -> Path:
+    """The first `seconds` of bus time of a candump log, as a log of its own."""
+    lines = log.read_text().splitlines(keepends=True)
+    t0 = float(lines[0][1:lines[0].index(")")])
+    out.write_text("".join(ln for ln in lines if float(ln[1:ln.index(")")]) - t0 <= seconds))
+    return out
 
 
 def _children(pid: int) -> dict[int, str]:
@@ -147,8 +164,9 @@ def _children(pid: int) -> dict[int, str]:
 @pytest.mark.timeout(400)
 def test_kill_9_of_dynamics_is_restarted_and_resumes(ride_log, tmp_path):
     params = params_with_state(tmp_path)
+    ride_log = first_seconds(ride_log, KILL_RIDE_S, tmp_path / "ride_start.log")
     proc = subprocess.Popen([sys.executable, "-m", "biro_core.cli", "launch", "--replay", str(ride_log), "--rate",
-                             "4", "--record", str(tmp_path / "bags"), "--params", str(params)],
+                             f"{KILL_RATE:g}", "--record", str(tmp_path / "bags"), "--params", str(params)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     state = tmp_path / "dyn_state.json"
     try:
