@@ -38,16 +38,19 @@ def _pad(pos: int, size: int) -> int:
 
 class Layout:
     """How to read one message type: `fields` are (name, struct code) of its fixed-size fields after the
-    header, in order; `tail` the kinds of its variable-size fields after those ('float32[]', 'string', ...).
+    header, in order; `tail` (name, kind) of its variable-size fields after those ('float32[]', 'string').
 
     `read(raw)` gives a namedtuple of `t` (the header stamp in seconds, as biro_core.rostime.stamp_to_s)
-    and every field, or None when the bytes are not what the layout expects."""
+    and every field, or None when the bytes are not what the layout expects; `pack` writes the bytes
+    rclpy's serialize_message would (a publisher takes them as they are: no message object, no conversion)."""
 
-    def __init__(self, msg_type: str, fields: Sequence[tuple[str, str]], tail: Sequence[str] = ()) -> None:
+    def __init__(self, msg_type: str, fields: Sequence[tuple[str, str]],
+                 tail: Sequence[tuple[str, str]] = ()) -> None:
         self.msg_type = msg_type  # 'pkg/msg/Name'
         self.names = tuple(n for n, _ in fields)
         self.codes = tuple(c for _, c in fields)
-        self.tail = tuple(tail)
+        self.tail_names = tuple(n for n, _ in tail)
+        self.tail = tuple(k for _, k in tail)
         for kind in self.tail:
             if kind not in _TAIL_ITEM:
                 raise ValueError(f"{msg_type}: unknown tail field kind {kind!r}")
@@ -102,6 +105,28 @@ class Layout:
                 return None
         return pos
 
+    def pack(self, sec: int, nanosec: int, frame_id: str, fields: dict[str, Any]) -> bytes:
+        """The CDR bytes of a message with this stamp, frame_id and fields (a field not given: its default,
+        0 / False / empty, as a new message object has)."""
+        fid = frame_id.encode() + b"\0"
+        pos = 16 + len(fid)
+        first, block = self._blocks[(pos - ENCAPSULATION) % 8]
+        values = [fields.get(n, 0) for n in self.names]
+        out = [_HEAD.pack(sec, nanosec, len(fid)), fid, b"\0" * first, block.pack(*values)]
+        pos += first + block.size
+        for name, kind in zip(self.tail_names, self.tail, strict=True):
+            pad = _pad(pos, 4)
+            value = fields.get(name)
+            if kind == "string":
+                item = (value or "").encode() + b"\0"
+                body = _U32.pack(len(item)) + item
+            else:
+                seq = list(value) if value is not None else []
+                body = _U32.pack(len(seq)) + struct.pack(f"<{len(seq)}f", *seq)
+            out += [b"\0" * pad, body]
+            pos += pad + len(body)
+        return b"\x00\x01\x00\x00" + b"".join(out)
+
     def from_message(self, msg: Any) -> Any:
         """The same namedtuple from a message object (a fallback decode, or an in-process caller)."""
         st = msg.header.stamp
@@ -140,12 +165,14 @@ BATTERY_STATE = Layout("sensor_msgs/msg/BatteryState", [
     ("voltage", "f"), ("temperature", "f"), ("current", "f"), ("charge", "f"), ("capacity", "f"),
     ("design_capacity", "f"), ("percentage", "f"), ("power_supply_status", "B"), ("power_supply_health", "B"),
     ("power_supply_technology", "B"), ("present", "?")],
-    tail=("float32[]", "float32[]", "string", "string"))  # cell_voltage, cell_temperature, location, serial_number
+    tail=(("cell_voltage", "float32[]"), ("cell_temperature", "float32[]"), ("location", "string"),
+          ("serial_number", "string")))
 ELEVATION_ESTIMATE = Layout("biro_interfaces/msg/ElevationEstimate", [
     ("distance_m", _D), ("altitude_m", _D), ("altitude_std_m", _D), ("slope", _D), ("slope_std", _D),
     ("sources", "B")])
 TEMPERATURE = Layout("sensor_msgs/msg/Temperature", [("temperature", _D), ("variance", _D)])
 FLUID_PRESSURE = Layout("sensor_msgs/msg/FluidPressure", [("fluid_pressure", _D), ("variance", _D)])
+RELATIVE_HUMIDITY = Layout("sensor_msgs/msg/RelativeHumidity", [("relative_humidity", _D), ("variance", _D)])
 GNSS_STATUS = Layout("biro_interfaces/msg/GnssStatus", [
     ("pdop", _D), ("course_rad", _D), ("ground_speed_mps", _D), ("satellites", "B")])
 RENTAL_INFO = Layout("biro_interfaces/msg/RentalInfo", [

@@ -104,6 +104,12 @@ def test_log_replay_publishes_every_topic_with_bus_time(ros_context, tmp_path: P
     assert bat.current == pytest.approx(-42.0)  # ROS: negative = discharging
     assert bat.power_supply_status == bat.POWER_SUPPLY_STATUS_DISCHARGING
     assert bat.power_supply_technology == bat.POWER_SUPPLY_TECHNOLOGY_LIPO
+    # published as packed bytes (biro_ros.rawmsg): every field as the message object would have carried it
+    assert bat.header.frame_id == "base_link" and bat.location == "Biro 48 V pack" and bat.serial_number == ""
+    assert bat.present is True and bat.design_capacity == pytest.approx(111.0) and bat.power_supply_health == 0
+    assert list(bat.cell_temperature) == [] and list(bat.cell_voltage) == [] and math.isnan(bat.charge)
+    assert got["/biro/motor"][0].header.frame_id == "base_link"
+    assert got["/biro/pressure"][3].fluid_pressure > 5e4 and got["/biro/pressure"][3].variance == 0.0
     tb = _t(bat.header.stamp) - t0
     assert bat.percentage == pytest.approx((80.0 - 0.01 * tb) / 100.0, abs=1e-4)
     mot = got["/biro/motor"][50]
