@@ -12,6 +12,9 @@ issue 10), and <= 5 MB RSS growth over a one-hour ride at 10x.
     .venv/bin/python bench/bench_nodes.py --inprocess dynamics --rate 10 --ride-10x 3600 [--trace]
         # that node in this process (the graph launched beside it, its own copy of the node too), with
         # Python's garbage collections counted and timed, and with --trace tracemalloc: what grows
+    .venv/bin/python bench/bench_nodes.py --feed-dynamics 3600 --trace
+        # the dynamics node alone, fed an hour of serialized messages straight into its callbacks (no DDS, no
+        # queues): whether its own (Python) state grows over a ride
 
 The ride is simulated (bench/fault_table.make_ride_log: 6..14 m/s, no long stop) and its route file
 (contract section 8) made from it as a planner would know it (biro_core.routefile.route_from_ride, a
@@ -139,6 +142,7 @@ def measure(log: Path, rate: float, ride_s: float, work: Path, route: Path | Non
     t_replay = None
     wall_ride = ride_s / rate
     spies: list[subprocess.Popen] = []
+    series: dict[str, dict[int, float]] = {}  # node -> RSS MB at each tenth of the ride
     while proc.poll() is None:
         time.sleep(0.25)
         if t_replay is None and any("can_bridge" in ln and "publishing" in ln for ln in lines):
@@ -169,6 +173,8 @@ def measure(log: Path, rate: float, ride_s: float, work: Path, route: Path | Non
                                                   stderr=subprocess.DEVNULL))
             if now - t_replay <= wall_ride + 0.5:
                 last[node] = (now, cpu, rss)
+                decile = min(10, int(10.0 * (now - t_replay) / wall_ride))
+                series.setdefault(node, {}).setdefault(decile, rss)
     reader.join(timeout=5)
     for spy in spies:
         spy.wait(timeout=profile_s + 30)
@@ -178,7 +184,8 @@ def measure(log: Path, rate: float, ride_s: float, work: Path, route: Path | Non
         rss0 = warm.get(node, rss1)
         grow = rss1 - rss0
         ride_covered_h = 0.8 * ride_s / 3600.0
-        out[node] = {"cpu_pct": 100.0 * (c1 - c0) / max(w1 - w0, 1e-9), "rss_start_mb": rss0, "rss_end_mb": rss1,
+        out[node] = {"rss_series": [series[node][d] for d in sorted(series.get(node, {}))],
+                     "cpu_pct": 100.0 * (c1 - c0) / max(w1 - w0, 1e-9), "rss_start_mb": rss0, "rss_end_mb": rss1,
                      "growth_mb": grow, "growth_per_hour_mb": grow / ride_covered_h if ride_covered_h else 0.0}
     if proc.returncode:
         print("".join(lines[-20:]), file=sys.stderr)
@@ -313,6 +320,69 @@ def inprocess(name: str, log: Path, rate: float, ride_s: float, work: Path, trac
         rclpy.shutdown()
 
 
+def feed_dynamics(ride_s: float, trace: bool, seed: int = 5) -> None:
+    """The dynamics node in this process, its raw callbacks fed `ride_s` of a ride (motor, battery, elevation
+    at 50 Hz with 0.3 ms stamp jitter, temperature and pressure at 10 Hz) as CDR bytes: RSS and (trace)
+    tracemalloc after 20 % of it and at its end, so what its own state does over a ride is seen without the
+    middleware's queues."""
+    import math
+    import tracemalloc
+
+    import numpy as np
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from biro_dynamics.node import DynamicsNode
+    from biro_ros import rawmsg
+
+    rng = np.random.default_rng(seed)
+    rclpy.init()
+    if trace:
+        tracemalloc.start(10)
+    node = DynamicsNode(parameter_overrides=[Parameter("use_sim_time", value=True)])
+    lay = {"battery": rawmsg.BATTERY_STATE, "elevation": rawmsg.ELEVATION_ESTIMATE, "temperature": rawmsg.TEMPERATURE,
+           "pressure": rawmsg.FLUID_PRESSURE}
+    t0 = 1.7e9
+    n = int(ride_s * 50)
+    warm = None
+    cpu0 = time.process_time()
+    try:
+        for k in range(n):
+            t = t0 + 0.02 * k + float(rng.uniform(0.0, 3e-4))
+            sec, nsec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
+            v = 10.0 + 4.0 * math.sin(0.02 * k / 7.0)
+            node.on_input_fields("battery", lay["battery"].decode(rawmsg.BATTERY_STATE.pack(
+                sec, nsec, "base_link", {"voltage": 50.0, "current": -20.0 - 5.0 * math.sin(0.02 * k / 3.0),
+                                         "percentage": 0.8, "location": "Biro 48 V pack"})))
+            node.on_input_fields("elevation", lay["elevation"].decode(rawmsg.ELEVATION_ESTIMATE.pack(
+                sec, nsec, "base_link", {"slope": 0.01 * math.sin(0.02 * k / 30.0), "slope_std": 0.002})))
+            if k % 5 == 0:
+                node.on_input_fields("temperature", lay["temperature"].decode(rawmsg.TEMPERATURE.pack(
+                    sec, nsec, "base_link", {"temperature": 15.0})))
+                node.on_input_fields("pressure", lay["pressure"].decode(rawmsg.FLUID_PRESSURE.pack(
+                    sec, nsec, "base_link", {"fluid_pressure": 98000.0})))
+            node.on_motor_raw(rawmsg.MOTOR_STATE.pack(sec, nsec, "base_link", {"vehicle_speed_mps": v}))
+            if warm is None and k >= 0.2 * n:
+                warm = (_rss_mb(), tracemalloc.take_snapshot() if trace else None, k)
+        rss = _rss_mb()
+        span = (n - warm[2]) / 50.0
+        print(f"dynamics fed {ride_s:g} s of ride ({node.samples} samples, {time.process_time() - cpu0:.1f} s CPU): "
+              f"RSS {warm[0]:.2f} -> {rss:.2f} MB over the last {span:.0f} s of ride ({rss - warm[0]:+.2f} MB, "
+              f"{(rss - warm[0]) * 3600.0 / span:+.2f} MB per ride hour); buffers: estimator {len(node.est.buf)} "
+              f"samples (array {node.est._tb.size}), fit coefficients cached {len(node.est._coeff_cache)}, pairing "
+              f"{ {k: len(h) for k, h in node.pairing.history.items()} }, pending {len(node.pairing.pending)}")
+        if trace:
+            cur, peak = tracemalloc.get_traced_memory()
+            print(f"  tracemalloc: traced {cur / 1e6:.2f} MB (peak {peak / 1e6:.2f}); growth since the warm-up:")
+            for st in tracemalloc.take_snapshot().compare_to(warm[1], "traceback")[:6]:
+                print(f"  {st.size_diff / 1e3:+9.1f} kB {st.count_diff:+7d} blocks")
+                for ln in st.traceback.format()[-6:]:
+                    print("      " + ln)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+
+
 def _load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -333,7 +403,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inprocess", default="", choices=["", *NODE_CLASSES], help="run this node in this process "
                     "(garbage collections, RSS, --trace: tracemalloc) beside a launched replay at --rate of a "
                     "--ride-10x s ride")
-    ap.add_argument("--trace", action="store_true", help="with --inprocess: tracemalloc (slows the node)")
+    ap.add_argument("--trace", action="store_true", help="with --inprocess or --feed-dynamics: tracemalloc (slows "
+                    "the node)")
+    ap.add_argument("--feed-dynamics", type=float, default=0.0, help="seconds of ride fed to the dynamics node's "
+                    "callbacks in this process (no graph)")
     args = ap.parse_args(argv)
     profile = tuple(n for n in args.profile.split(",") if n)
     unknown = set(profile) - set(NODES)
@@ -343,6 +416,9 @@ def main(argv: list[str] | None = None) -> int:
     import conftest  # noqa: F401 - a ROS domain of our own (flock), LOCALHOST, a temp log dir
 
     ft = _fault_table()
+    if args.feed_dynamics:
+        feed_dynamics(args.feed_dynamics, args.trace)
+        return 0
     if args.inprocess:
         with tempfile.TemporaryDirectory(prefix="biro-bench-nodes-") as tmp:
             log = Path(args.log).resolve() if args.log else ft.make_ride_log(Path(tmp), args.ride_10x)
@@ -385,6 +461,9 @@ def main(argv: list[str] | None = None) -> int:
           "per ride second); RSS growth <= 5 MB per one-hour ride at 10x (extrapolated linearly from the run's "
           "last 80 %)")
     print("final /biro/energy:", "; ".join(energies))
+    print("RSS MB at each tenth of the ride (a leak climbs steadily, a queue's high-water mark in steps):")
+    for rate, _ride_s, node, r in rows:
+        print(f"  {node:<11} {rate:>3g}x " + " ".join(f"{x:.1f}" for x in r["rss_series"]))
     for rate, _ride_s in runs:
         for node in profile:
             path = Path(args.profile_dir) / f"{node}_{rate:g}x.txt"
