@@ -87,7 +87,7 @@ class DynGap:
     seen: float  # the stamp of its first estimate with measured power that the observer received
     wh: float  # the log's energy over start..seen less what the node counted over it
     counted_before_seen_wh: float  # what the node counted between its restore and `seen`
-    counted_before_kill_wh: float  # how much of that exceeds the log's energy from the kill to `seen` (0: honest)
+    counted_before_kill_wh: float  # how much of that exceeds what a counter started after the kill can hold (0: honest)
     blind_s: float  # from its first estimate seen after the restart to `seen` (estimates without battery data)
 
 
@@ -179,8 +179,8 @@ def dynamics_gap(energy: list, t_kill: float, saved: dict | None, ride_start: fl
     the log's energy from the restored state's time to that estimate LESS what the node's counter
     shows it counted meanwhile (its measured energy there minus the restored one). Where its counting
     resumed is that count walked back on the log's power. A node cannot have counted what was driven
-    before its kill: anything counted beyond the log's energy from the kill is reported
-    (`counted_before_kill_wh`: counted twice, or made up by integrating back to the restored time)."""
+    before its kill: anything counted beyond the most a counter started after the kill can hold is
+    reported (`counted_before_kill_wh`: counted twice, or made up by integrating back to the restored time)."""
     after = [e for e in energy if e[2] > t_kill + 0.2]
     new = [e for e in after if math.isfinite(e[3])] or after
     if not new:
@@ -189,25 +189,35 @@ def dynamics_gap(energy: list, t_kill: float, saved: dict | None, ride_start: fl
     start = float(saved["t_last"]) if saved else ride_start
     m0 = float(saved.get("measured_energy_j", 0.0)) / 3600.0 if saved else 0.0
     counted = m1 - m0
-    since_kill = energy_wh(t_bus, p_bus, kill_bus - KILL_SLACK_S, seen)
+    since_kill = _most_countable_wh(t_bus, p_bus, kill_bus - KILL_SLACK_S, seen)
     return DynGap(start=start, end=_walk_back(t_bus, p_bus, start, seen, counted), seen=seen,
                   wh=energy_wh(t_bus, p_bus, start, seen) - counted, counted_before_seen_wh=counted,
                   counted_before_kill_wh=max(0.0, counted - since_kill), blind_s=seen - float(after[0][0]))
 
 
+def _tails(t: np.ndarray, p: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """(x, the log's energy over x..hi in Wh) on the battery samples between lo and hi, both ends included."""
+    xs = np.concatenate([[lo], t[(t > lo) & (t < hi)], [hi]])
+    ps = np.interp(xs, t, p)
+    return xs, np.concatenate([np.cumsum((0.5 * (ps[1:] + ps[:-1]) * np.diff(xs))[::-1])[::-1], [0.0]]) / 3600.0
+
+
 def _walk_back(t: np.ndarray, p: np.ndarray, lo: float, hi: float, wh: float) -> float:
     """The latest time x in [lo, hi] with the log's energy over x..hi equal to `wh` (lo if none)."""
-    if wh <= 0.0:
+    if wh <= 0.0 or not hi > lo:
         return hi
-    inside = t[(t > lo) & (t < hi)]
-    xs = np.concatenate([[lo], inside, [hi]])
-    ps = np.interp(xs, t, p)
-    tail = np.concatenate([np.cumsum((0.5 * (ps[1:] + ps[:-1]) * np.diff(xs))[::-1])[::-1], [0.0]]) / 3600.0
+    xs, tail = _tails(t, p, lo, hi)
     for i in range(len(xs) - 2, -1, -1):  # tail[i]: energy over xs[i]..hi
         if tail[i] >= wh:
             f = (wh - tail[i + 1]) / (tail[i] - tail[i + 1]) if tail[i] > tail[i + 1] else 1.0
             return float(xs[i + 1] - f * (xs[i + 1] - xs[i]))
     return float(lo)
+
+
+def _most_countable_wh(t: np.ndarray, p: np.ndarray, lo: float, hi: float) -> float:
+    """The most energy a counter starting anywhere in [lo, hi] can have counted by hi (regeneration
+    right after a kill makes a later start count more than one at the kill)."""
+    return float(_tails(t, p, lo, hi)[1].max()) if hi > lo else 0.0
 
 
 def _children(pid: int) -> dict[int, str]:
@@ -417,7 +427,7 @@ def run_scenario(log: Path, faults: list[Fault], workdir: Path, rate: float = 5.
                     row.note = (f"not counted: ride {g.start - ride0:.1f}-{g.end - ride0:.1f} s (saved state to the "
                                 f"first measured power counted after the restart{blind_text}{seen_text}; ride clock "
                                 f"at the kill {f.at_s:.1f} s)")
-                    if g.counted_before_kill_wh > 0:
+                    if g.counted_before_kill_wh > 0.05 + 0.01 * abs(g.counted_before_seen_wh):
                         row.note += (f"; COUNTED {g.counted_before_kill_wh:.2f} Wh MORE than was driven after the "
                                      "kill (counted twice or made up)")
             elif n == "recorder":

@@ -115,3 +115,18 @@ def test_walk_back_finds_where_the_energy_was_reached_through_regeneration(ft) -
         x = ft._walk_back(t, p, T0 + 20.0, hi, wh)
         assert _exact_wh(t, p, x, hi) == pytest.approx(wh, abs=0.005)
         assert x >= T0 + lo_r - 0.05  # the latest such time
+
+
+def test_regeneration_right_after_the_kill_is_not_taken_for_a_double_count(ft) -> None:
+    """An honest node that starts counting after a stretch of regeneration following its kill has
+    counted more than the log's energy from the kill on (that stretch is negative): not reported."""
+    t, p = _battery()
+    saved_t, kill, counts_from, seen = 59.8, 60.8, 63.0, 66.0  # regeneration around 62 s
+    assert _exact_wh(t, p, T0 + kill, T0 + counts_from) < -0.3
+    m0 = _exact_wh(t, p, T0, T0 + saved_t)
+    energy = _stream(t, p, [(0.0, kill - 0.1, 0.0, 0.0), (seen, 100.0, m0, counts_from)])
+    g = ft.dynamics_gap(energy, kill / RATE, {"t_last": T0 + saved_t, "measured_energy_j": 3600.0 * m0}, T0,
+                        T0 + kill, t, p)
+    assert g.counted_before_seen_wh > _exact_wh(t, p, T0 + kill, T0 + seen) + 0.3
+    assert g.counted_before_kill_wh == pytest.approx(0.0, abs=1e-6)
+    assert g.wh == pytest.approx(_exact_wh(t, p, T0 + saved_t, T0 + counts_from), abs=0.01)
