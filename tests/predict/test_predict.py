@@ -112,6 +112,27 @@ def test_a_heater_switched_on_halfway_is_caught_within_two_minutes(trained: Pred
     assert caught[-1] and sum(caught) >= 3, caught
 
 
+def test_a_warm_up_burst_is_counted_once_not_extrapolated(trained: Predictor) -> None:
+    """An extra 3 kW·exp(−t / 90 s) (a cold cabin warmed up fast), unknown to the route and the history: by 25 %
+    of the route (~2.5 min) most of it is spent, and the estimate counts what was used in full and forecasts
+    the rest from the plan. Measured: +4.7 % at 25 %, 0.0 % at 50 %; the earlier online form (before e4b97a5:
+    a share-driven part of the deviation, every state extrapolated) +8.6 % at 25 %."""
+    from biro_core.telemetry import telemetry_from_columns
+
+    base = ride(42, 6000.0)
+    c = dict(base.columns)
+    burst = 3000.0 * np.exp(-c["t_s"] / 90.0)
+    c["battery_current_a"] = c["battery_current_a"] + burst / c["battery_voltage_v"]
+    tel = telemetry_from_columns(c, dict(base.meta), source="virtual-burst")
+    truth = measured_energy_j(tel)
+    assert truth - measured_energy_j(base) == pytest.approx(3000.0 * 90.0, rel=0.02)
+    plan = trained.plan(route_of(6000.0))
+    ests, _measured = checkpoints(trained, plan, tel, (0.25, 0.50))
+    errors = [(e.energy_j - truth) / truth for e in ests]
+    assert abs(errors[0]) < 0.065 and abs(errors[1]) < 0.02, errors
+    assert all(e.p05_j <= truth <= e.p95_j for e in ests)
+
+
 def test_the_filter_finds_the_extra_power(trained: Predictor) -> None:
     from biro_core.predict.online import OnlineRefiner, feed_ride
 
