@@ -290,35 +290,46 @@ def ece15_graph(tmp_path_factory: pytest.TempPathFactory) -> GraphRun:
 LEAK_GRACE_S = 5.0  # a process told to stop just before the test ended may take this long to go
 
 
-def _proc_table() -> dict[int, tuple[int, str, str]]:
-    """pid -> (parent pid, state letter, command line) of every process visible in /proc."""
-    table = {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
+def _children(pid: int) -> list[int]:
+    """The direct children of `pid`, from /proc/PID/task/TID/children (one small read per thread: a
+    scan of every /proc entry costs ~16 ms on a loaded machine, twice per test)."""
+    out: list[int] = []
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tasks:
         try:
-            stat = (d / "stat").read_text()
-            rest = stat[stat.rindex(")") + 2:].split()  # the command name may hold spaces and ')'
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+            out.extend(int(c) for c in Path(f"/proc/{pid}/task/{tid}/children").read_text().split())
         except (OSError, ValueError):
             continue
-        table[int(d.name)] = (int(rest[1]), rest[0], cmd or stat[stat.index("(") + 1:stat.rindex(")")])
-    return table
+    return out
 
 
-def _live_descendants(root: int) -> dict[int, tuple[int, str]]:
-    """pid -> (parent pid, command line) of the live (not zombie) descendants of `root`."""
-    table = _proc_table()
-    children: dict[int, list[int]] = {}
-    for pid, (ppid, _state, _cmd) in table.items():
-        children.setdefault(ppid, []).append(pid)
-    out, todo = {}, list(children.get(root, []))
+def _state(pid: int) -> str:
+    """The process's state letter ('Z' for a zombie), '' when it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    return stat[stat.rindex(")") + 2:].split(maxsplit=1)[0]  # the command name may hold spaces and ')'
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+    except OSError:
+        return "?"
+
+
+def _live_descendants(root: int) -> dict[int, int]:
+    """pid -> parent pid of the live (not zombie) descendants of `root`."""
+    out, todo = {}, [(c, root) for c in _children(root)]
     while todo:
-        pid = todo.pop()
-        ppid, state, cmd = table[pid]
-        if state not in ("Z", "X"):
-            out[pid] = (ppid, cmd)
-        todo.extend(children.get(pid, []))
+        pid, ppid = todo.pop()
+        if _state(pid) not in ("", "Z", "X"):
+            out[pid] = ppid
+        todo.extend((c, pid) for c in _children(pid))
     return out
 
 
@@ -343,13 +354,13 @@ def pytest_runtest_setup(item: pytest.Item):
     return (yield)
 
 
-def _leaked(before: set[int]) -> dict[int, tuple[int, str]]:
+def _leaked(before: set[int]) -> dict[int, int]:
     live = _live_descendants(os.getpid())
     exempt = set(_BROAD_FIXTURE_PIDS)
     changed = True
     while changed:  # a broad fixture's process's descendants are that fixture's too
         changed = False
-        for pid, (ppid, _cmd) in live.items():
+        for pid, ppid in live.items():
             if pid not in exempt and ppid in exempt:
                 exempt.add(pid)
                 changed = True
@@ -375,12 +386,12 @@ def _kill_leaked(item: pytest.Item, before: set[int]) -> None:
         left = _leaked(before)
     if not left:
         return
+    names = "; ".join(f"pid {pid}: {_cmdline(pid)[:200]}" for pid in sorted(left))
     for pid in left:
         try:
             os.kill(pid, signal.SIGKILL)
         except OSError:
             pass
     _BROAD_FIXTURE_PIDS.difference_update(left)
-    names = "; ".join(f"pid {pid}: {cmd[:200]}" for pid, (_ppid, cmd) in sorted(left.items()))
     pytest.fail(f"{item.nodeid} left {len(left)} process(es) running, killed now (they would talk in ROS "
                 f"domain {ROS_DOMAIN_ID} to later tests): {names}", pytrace=False)
