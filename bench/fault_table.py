@@ -174,8 +174,8 @@ def dynamics_gap(energy: list, t_kill: float, saved: dict | None, ride_start: fl
 
     The observer's first estimate after the restart is not the node's first: a restarted node is a
     new DDS participant, and what it publishes before this process's reader has matched its new
-    writer reaches nobody here (seen: 1.5 s of wall time, 4.4 s of ride at 3x, at load 2). So the
-    gap is not taken up to the first estimate seen, which counted the stretch between twice; it is
+    writer reaches nobody here (the whole-suite run of 2026-12-24, load ~2: 3.7 Wh counted twice). So
+    the gap is not taken up to the first estimate seen, which counted the stretch between twice; it is
     the log's energy from the restored state's time to that estimate LESS what the node's counter
     shows it counted meanwhile (its measured energy there minus the restored one). Where its counting
     resumed is that count walked back on the log's power. A node cannot have counted what was driven
