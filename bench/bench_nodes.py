@@ -43,6 +43,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 CPU_AIM_PCT = 5.0
 CPU_AIMS_PCT = {"mpc": 10.0}  # issue 10: the eco-driving MPC may take 10 % of a core at 1x
@@ -193,16 +194,26 @@ def measure(log: Path, rate: float, ride_s: float, work: Path, route: Path | Non
 
 
 def final_energy(record: Path) -> dict[str, float] | None:
-    """The last /biro/energy (by header stamp) in the bags under `record`: its energies and distance."""
+    """The last /biro/energy (by header stamp) in the bags under `record`: its energies and distance; with the
+    dynamics node's last /diagnostics counts (samples, unpaired_samples: without battery data, rejected_stamps)."""
     from biro_bringup.bagio import read_messages
 
     last = None
+    counts: dict[str, str] = {}
     for meta in sorted(record.rglob("metadata.yaml")):
-        for _topic, _type, _t, m in read_messages(meta.parent, topics=["/biro/energy"]):
+        for topic, _type, _t, m in read_messages(meta.parent, topics=["/biro/energy", "/diagnostics"]):
+            if topic == "/diagnostics":
+                for st in m.status:
+                    if st.name.endswith("dynamics: estimate"):
+                        counts.update({kv.key: kv.value for kv in st.values
+                                       if kv.key in ("samples", "unpaired_samples", "rejected_stamps")})
+                continue
             t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
             if last is None or t >= last["t_s"]:
                 last = {"t_s": t, "measured_energy_j": m.measured_energy_j, "modeled_energy_j": m.modeled_energy_j,
                         "distance_m": m.distance_m}
+    if last is not None:
+        last["counts"] = counts
     return last
 
 
@@ -331,9 +342,18 @@ def feed_dynamics(ride_s: float, trace: bool, seed: int = 5) -> None:
     import numpy as np
     import rclpy
     from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import BatteryState, FluidPressure, Temperature
 
     from biro_dynamics.node import DynamicsNode
+    from biro_interfaces.msg import ElevationEstimate, MotorState
     from biro_ros import rawmsg
+
+    def cdr(msg: Any, sec: int, nsec: int, **fields: Any) -> bytes:
+        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nsec, "base_link"
+        for k, v in fields.items():
+            setattr(msg, k, v)
+        return serialize_message(msg)
 
     rng = np.random.default_rng(seed)
     rclpy.init()
@@ -351,17 +371,17 @@ def feed_dynamics(ride_s: float, trace: bool, seed: int = 5) -> None:
             t = t0 + 0.02 * k + float(rng.uniform(0.0, 3e-4))
             sec, nsec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
             v = 10.0 + 4.0 * math.sin(0.02 * k / 7.0)
-            node.on_input_fields("battery", lay["battery"].decode(rawmsg.BATTERY_STATE.pack(
-                sec, nsec, "base_link", {"voltage": 50.0, "current": -20.0 - 5.0 * math.sin(0.02 * k / 3.0),
-                                         "percentage": 0.8, "location": "Biro 48 V pack"})))
-            node.on_input_fields("elevation", lay["elevation"].decode(rawmsg.ELEVATION_ESTIMATE.pack(
-                sec, nsec, "base_link", {"slope": 0.01 * math.sin(0.02 * k / 30.0), "slope_std": 0.002})))
+            node.on_input_fields("battery", lay["battery"].decode(cdr(
+                BatteryState(), sec, nsec, voltage=50.0, current=-20.0 - 5.0 * math.sin(0.02 * k / 3.0),
+                percentage=0.8, location="Biro 48 V pack")))
+            node.on_input_fields("elevation", lay["elevation"].decode(cdr(
+                ElevationEstimate(), sec, nsec, slope=0.01 * math.sin(0.02 * k / 30.0), slope_std=0.002)))
             if k % 5 == 0:
-                node.on_input_fields("temperature", lay["temperature"].decode(rawmsg.TEMPERATURE.pack(
-                    sec, nsec, "base_link", {"temperature": 15.0})))
-                node.on_input_fields("pressure", lay["pressure"].decode(rawmsg.FLUID_PRESSURE.pack(
-                    sec, nsec, "base_link", {"fluid_pressure": 98000.0})))
-            node.on_motor_raw(rawmsg.MOTOR_STATE.pack(sec, nsec, "base_link", {"vehicle_speed_mps": v}))
+                node.on_input_fields("temperature", lay["temperature"].decode(cdr(
+                    Temperature(), sec, nsec, temperature=15.0)))
+                node.on_input_fields("pressure", lay["pressure"].decode(cdr(
+                    FluidPressure(), sec, nsec, fluid_pressure=98000.0)))
+            node.on_motor_raw(cdr(MotorState(), sec, nsec, vehicle_speed_mps=v))
             if warm is None and k >= 0.2 * n:
                 warm = (_rss_mb(), tracemalloc.take_snapshot() if trace else None, k)
         rss = _rss_mb()
@@ -446,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
             e = final_energy(Path(tmp) / f"bags_{rate:g}")
             energies.append(f"{rate:g}x: " + ("no /biro/energy recorded" if e is None else
                             f"t {e['t_s']:.3f} s, measured {e['measured_energy_j']:.6f} J, modeled "
-                            f"{e['modeled_energy_j']:.6f} J, distance {e['distance_m']:.6f} m"))
+                            f"{e['modeled_energy_j']:.6f} J, distance {e['distance_m']:.6f} m, dynamics {e['counts']}"))
             for node in NODES:
                 if node in res:
                     rows.append((rate, ride_s, node, res[node]))

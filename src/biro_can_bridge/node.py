@@ -12,7 +12,6 @@ Parameters: config/can_bridge.yaml (every one documented there). It never transm
 from __future__ import annotations
 
 import math
-import struct
 import sys
 import time
 from pathlib import Path
@@ -30,7 +29,6 @@ from biro_can_bridge.timeouts import default_timeouts
 from biro_core.errors import BiroInputError
 from biro_core.rostime import split_s
 from biro_ros import diagnostics as diag
-from biro_ros import rawmsg
 from biro_ros.noderunner import run_node
 from biro_ros.params import declare
 
@@ -362,34 +360,25 @@ class CanBridgeNode(LifecycleNode):
         self.pub[topic].publish(msg)
         self.published[topic] = self.published.get(topic, 0) + 1
 
-    def _send_packed(self, topic: str, kind: str, t: float, frame: str, fields: dict[str, Any]) -> None:
-        """Publish the message's CDR bytes, written by biro_ros.rawmsg (the 50 Hz and 10 Hz topics): no message
-        object is built and converted for rclpy; what cannot be packed (a value outside its field's range) goes
-        the message-object way, which refuses it as before."""
-        try:
-            data = RAW_LAYOUTS[kind].pack(*split_s(t), frame, fields)
-        except (struct.error, OverflowError):
-            data = self._header(self.types[kind](**fields), t, frame)
-        self._send(topic, data)
-
     def _publish(self, s: Sample) -> None:
         T = self.types
         fid, gfid = self.p["frame_id"], self.p["gnss_frame_id"]
         for t, fields in self.motor.add(s):
-            self._send_packed("motor", "MotorState", t, fid, fields)
+            self._send("motor", self._header(T["MotorState"](**fields), t, fid))
         if s.message == "BMS_PACK":
             f = convert.battery_fields(s, self.p["battery_design_capacity_ah"])
-            self._send_packed("battery", "BatteryState", s.bus_time, fid, f)
+            self._send("battery", self._header(T["BatteryState"](**f), s.bus_time, fid))
         elif s.message == "ENV_BME280":
             f = convert.environment_fields(s)
             if math.isfinite(f["pressure_pa"]):
-                self._send_packed("pressure", "FluidPressure", s.bus_time, fid, {"fluid_pressure": f["pressure_pa"]})
+                self._send("pressure", self._header(T["FluidPressure"](fluid_pressure=f["pressure_pa"]),
+                                                    s.bus_time, fid))
             if math.isfinite(f["temperature_c"]):
-                self._send_packed("ambient_temperature", "Temperature", s.bus_time, fid,
-                                  {"temperature": f["temperature_c"]})
+                self._send("ambient_temperature", self._header(T["Temperature"](temperature=f["temperature_c"]),
+                                                               s.bus_time, fid))
             if math.isfinite(f["relative_humidity"]):
-                self._send_packed("humidity", "RelativeHumidity", s.bus_time, fid,
-                                  {"relative_humidity": f["relative_humidity"]})
+                self._send("humidity", self._header(
+                    T["RelativeHumidity"](relative_humidity=f["relative_humidity"]), s.bus_time, fid))
         elif s.message == "GNSS_STAT":
             self.last_gnss_stat = s
             self._send("gnss", self._header(T["GnssStatus"](**convert.gnss_status_fields(s)), s.bus_time, gfid))
@@ -433,11 +422,6 @@ class CanBridgeNode(LifecycleNode):
         self._release()
 
 
-# the types published as bytes (biro_ros.rawmsg): building and converting a message object cost ~14 us of the
-# ~17 us rclpy spends before DDS takes a MotorState (no subscriber; load 13), 2.8 us packed
-RAW_LAYOUTS = {"MotorState": rawmsg.MOTOR_STATE, "BatteryState": rawmsg.BATTERY_STATE,
-               "FluidPressure": rawmsg.FLUID_PRESSURE, "Temperature": rawmsg.TEMPERATURE,
-               "RelativeHumidity": rawmsg.RELATIVE_HUMIDITY}
 TOPIC_TYPES = {"motor": "MotorState", "battery": "BatteryState", "pressure": "FluidPressure",
                "ambient_temperature": "Temperature", "humidity": "RelativeHumidity", "fix": "NavSatFix",
                "gnss": "GnssStatus", "rental": "RentalInfo"}

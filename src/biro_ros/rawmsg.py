@@ -41,8 +41,7 @@ class Layout:
     header, in order; `tail` (name, kind) of its variable-size fields after those ('float32[]', 'string').
 
     `read(raw)` gives a namedtuple of `t` (the header stamp in seconds, as biro_core.rostime.stamp_to_s)
-    and every field, or None when the bytes are not what the layout expects; `pack` writes the bytes
-    rclpy's serialize_message would (a publisher takes them as they are: no message object, no conversion)."""
+    and every field, or None when the bytes are not what the layout expects."""
 
     def __init__(self, msg_type: str, fields: Sequence[tuple[str, str]],
                  tail: Sequence[tuple[str, str]] = ()) -> None:
@@ -105,28 +104,6 @@ class Layout:
                 return None
         return pos
 
-    def pack(self, sec: int, nanosec: int, frame_id: str, fields: dict[str, Any]) -> bytes:
-        """The CDR bytes of a message with this stamp, frame_id and fields (a field not given: its default,
-        0 / False / empty, as a new message object has)."""
-        fid = frame_id.encode() + b"\0"
-        pos = 16 + len(fid)
-        first, block = self._blocks[(pos - ENCAPSULATION) % 8]
-        values = [fields.get(n, 0) for n in self.names]
-        out = [_HEAD.pack(sec, nanosec, len(fid)), fid, b"\0" * first, block.pack(*values)]
-        pos += first + block.size
-        for name, kind in zip(self.tail_names, self.tail, strict=True):
-            pad = _pad(pos, 4)
-            value = fields.get(name)
-            if kind == "string":
-                item = (value or "").encode() + b"\0"
-                body = _U32.pack(len(item)) + item
-            else:
-                seq = list(value) if value is not None else []
-                body = _U32.pack(len(seq)) + struct.pack(f"<{len(seq)}f", *seq)
-            out += [b"\0" * pad, body]
-            pos += pad + len(body)
-        return b"\x00\x01\x00\x00" + b"".join(out)
-
     def from_message(self, msg: Any) -> Any:
         """The same namedtuple from a message object (a fallback decode, or an in-process caller)."""
         st = msg.header.stamp
@@ -172,7 +149,6 @@ ELEVATION_ESTIMATE = Layout("biro_interfaces/msg/ElevationEstimate", [
     ("sources", "B")])
 TEMPERATURE = Layout("sensor_msgs/msg/Temperature", [("temperature", _D), ("variance", _D)])
 FLUID_PRESSURE = Layout("sensor_msgs/msg/FluidPressure", [("fluid_pressure", _D), ("variance", _D)])
-RELATIVE_HUMIDITY = Layout("sensor_msgs/msg/RelativeHumidity", [("relative_humidity", _D), ("variance", _D)])
 GNSS_STATUS = Layout("biro_interfaces/msg/GnssStatus", [
     ("pdop", _D), ("course_rad", _D), ("ground_speed_mps", _D), ("satellites", "B")])
 RENTAL_INFO = Layout("biro_interfaces/msg/RentalInfo", [

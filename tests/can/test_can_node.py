@@ -104,7 +104,7 @@ def test_log_replay_publishes_every_topic_with_bus_time(ros_context, tmp_path: P
     assert bat.current == pytest.approx(-42.0)  # ROS: negative = discharging
     assert bat.power_supply_status == bat.POWER_SUPPLY_STATUS_DISCHARGING
     assert bat.power_supply_technology == bat.POWER_SUPPLY_TECHNOLOGY_LIPO
-    # published as packed bytes (biro_ros.rawmsg): every field as the message object would have carried it
+    # the fields the bus does not give: BatteryState's defaults or the bridge's constants
     assert bat.header.frame_id == "base_link" and bat.location == "Biro 48 V pack" and bat.serial_number == ""
     assert bat.present is True and bat.design_capacity == pytest.approx(111.0) and bat.power_supply_health == 0
     assert list(bat.cell_temperature) == [] and list(bat.cell_voltage) == [] and math.isnan(bat.charge)

@@ -18,7 +18,7 @@ rclpy = pytest.importorskip("rclpy")
 from biro_ros import rawmsg  # noqa: E402
 
 LAYOUTS = [rawmsg.MOTOR_STATE, rawmsg.BATTERY_STATE, rawmsg.ELEVATION_ESTIMATE, rawmsg.TEMPERATURE,
-           rawmsg.FLUID_PRESSURE, rawmsg.RELATIVE_HUMIDITY, rawmsg.GNSS_STATUS, rawmsg.RENTAL_INFO]
+           rawmsg.FLUID_PRESSURE, rawmsg.GNSS_STATUS, rawmsg.RENTAL_INFO]
 # rosidl field type -> (struct code, tail kind) as the layouts must name them
 ROSIDL = {"double": ("d", None), "float": ("f", None), "uint8": ("B", None), "uint32": ("I", None),
           "boolean": ("?", None), "sequence<float>": (None, "float32[]"), "string": (None, "string")}
@@ -95,39 +95,6 @@ def test_read_matches_deserialize_field_by_field(layout: rawmsg.Layout) -> None:
             assert _same(getattr(got, name), getattr(ref, name)), (layout.msg_type, k, name)
         assert all(_same(x, y) for x, y in zip(layout.decode(raw), got, strict=True))
         assert all(_same(x, y) for x, y in zip(layout.from_message(ref), got, strict=True))
-
-
-@pytest.mark.parametrize("layout", LAYOUTS, ids=lambda lay: lay.msg_type)
-def test_pack_writes_what_serialize_message_writes(layout: rawmsg.Layout) -> None:
-    """pack (the bridge publishes its bytes) gives serialize_message's bytes but for the padding (which Fast CDR
-    leaves as it finds it in its buffer, pack zeroes), and rclpy decodes them to the very message; fields not
-    given are the message's defaults."""
-    from rclpy.serialization import deserialize_message, serialize_message
-
-    rng = random.Random(11)
-    cls = layout.msg_class()
-    for k in range(300):
-        msg = _random_message(layout, rng, frame_len=k % 17)
-        fields = {n: getattr(msg, n) for n in (*layout.names, *layout.tail_names)}
-        st = msg.header.stamp
-        raw = layout.pack(st.sec, st.nanosec, msg.header.frame_id, fields)
-        ref = serialize_message(msg)
-        assert len(raw) == len(ref), k
-        back = deserialize_message(raw, cls)
-        assert back.header == msg.header
-        for name in (*layout.names, *layout.tail_names):
-            a, b = getattr(back, name), getattr(msg, name)
-            if isinstance(b, float):
-                assert _same(a, _f32(b) if layout.codes[layout.names.index(name)] == "f" else b), (k, name)
-            else:
-                assert list(a) == list(b) if name in layout.tail_names and not isinstance(b, str) else a == b
-        assert all(_same(x, y) for x, y in zip(layout.read(raw), layout.read(ref), strict=True)), k
-    assert deserialize_message(layout.pack(0, 0, "base_link", {}), cls) == _with_frame(cls(), "base_link")
-
-
-def _with_frame(msg: object, frame_id: str) -> object:
-    msg.header.frame_id = frame_id
-    return msg
 
 
 def test_motor_stamp_speed() -> None:
@@ -211,8 +178,3 @@ def test_bytes_through_dds_read_as_published(ros_context, spin_until) -> None:
             ref = lay.read(serialize_message(msg))
             assert all(_same(a, b) for a, b in zip(r, ref, strict=True)), lay.msg_type
 
-
-def _f32(x: float) -> float:
-    import struct
-
-    return struct.unpack("<f", struct.pack("<f", x))[0]
