@@ -12,6 +12,7 @@ issue 10), and <= 5 MB RSS growth over a one-hour ride at 10x.
     .venv/bin/python bench/bench_nodes.py --inprocess dynamics --rate 10 --ride-10x 3600 [--trace]
         # that node in this process (the graph launched beside it, its own copy of the node too), with
         # Python's garbage collections counted and timed, and with --trace tracemalloc: what grows
+    .venv/bin/python bench/bench_nodes.py --micro      # us per message: rclpy's deserialize_message vs rawmsg
     .venv/bin/python bench/bench_nodes.py --feed-dynamics 3600 --trace
         # the dynamics node alone, fed an hour of serialized messages straight into its callbacks (no DDS, no
         # queues): whether its own (Python) state grows over a ride
@@ -403,6 +404,25 @@ def feed_dynamics(ride_s: float, trace: bool, seed: int = 5) -> None:
         rclpy.shutdown()
 
 
+def micro() -> None:
+    """CPU per message of rclpy's deserialize_message against biro_ros.rawmsg's read, per layout (best of 5)."""
+    import timeit
+
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from biro_ros import rawmsg
+
+    for lay in (rawmsg.MOTOR_STATE, rawmsg.BATTERY_STATE, rawmsg.ELEVATION_ESTIMATE, rawmsg.TEMPERATURE):
+        msg = lay.msg_class()()
+        msg.header.frame_id = "base_link"
+        raw = serialize_message(msg)
+        cls = lay.msg_class()
+        full = min(timeit.repeat(lambda r=raw, c=cls: deserialize_message(r, c), number=2000, repeat=5)) / 2000
+        read = min(timeit.repeat(lambda r=raw, rd=lay.read: rd(r), number=2000, repeat=5)) / 2000
+        print(f"{lay.msg_type:<40} deserialize_message {1e6 * full:6.1f} us   rawmsg read {1e6 * read:5.1f} us")
+    print(f"load average: {_load()}")
+
+
 def _load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -425,6 +445,7 @@ def main(argv: list[str] | None = None) -> int:
                     "--ride-10x s ride")
     ap.add_argument("--trace", action="store_true", help="with --inprocess or --feed-dynamics: tracemalloc (slows "
                     "the node)")
+    ap.add_argument("--micro", action="store_true", help="only the per-message decoding micro-benchmark")
     ap.add_argument("--feed-dynamics", type=float, default=0.0, help="seconds of ride fed to the dynamics node's "
                     "callbacks in this process (no graph)")
     args = ap.parse_args(argv)
@@ -436,6 +457,9 @@ def main(argv: list[str] | None = None) -> int:
     import conftest  # noqa: F401 - a ROS domain of our own (flock), LOCALHOST, a temp log dir
 
     ft = _fault_table()
+    if args.micro:
+        micro()
+        return 0
     if args.feed_dynamics:
         feed_dynamics(args.feed_dynamics, args.trace)
         return 0
