@@ -13,7 +13,18 @@ is the other 26 trips; nothing of the held-out trip is learned. Printed:
 2. calibration: the share of trips whose measured energy lies in [p05, p95], per checkpoint;
 3. the speed-model families (the paper's Tables 3–4): per family, the held-out segment speeds' linear
    correlation (LC) and mean relative error (RE), and the before-the-ride trip-energy error;
-4. the error of the remaining range against the share driven (with --plots, also as figures).
+4. the error of the remaining range against the share driven (with --plots, also as figures);
+5. the speed model on the 17 Renault Twizy trips, which log speed limits (`--twizy-speed` prints only this,
+   ~1 min): leave-one-trip-out, each held-out trip's segment speeds predicted from its route file (distance,
+   GNSS altitude, lat/lon, speed limits, start time; no traffic: a route file has no column for it), with and
+   without the speed-limit column, per family, LC and RE as the paper defines them, beside its Table 3; and the
+   trip time of the planned drive (`plan_drive`) against the driven one.
+
+The paper's metrics are SPSS Modeler's (its Auto Numeric node, section 3.7): LC the Pearson correlation of
+observed and predicted, RE "the ratio of the variance of the observed values from those predicted by the model
+to the variance of the observed values from the mean", Σ(y − ŷ)² / Σ(y − ȳ)² (≈ 1 − LC² for a fitted model:
+Table 3's KNN 0.935 / 0.134, its linear regression 0.354 / 0.871). The study's earlier "RE" (mean |ŷ − y| / y)
+is printed beside it as MARE.
 
 Caveat: the physics is the bundled bmw_i3 profile, calibrated by bench/study_real_data.py on all 27 trips
 (8 parameters): the physics part has seen the held-out trip; the learned parts (speed, loads, calibration)
@@ -43,12 +54,13 @@ from biro_core.importers import import_ride  # noqa: E402
 from biro_core.model import Model  # noqa: E402
 from biro_core.numerics import cumulative_trapezoid  # noqa: E402
 from biro_core.predict import Predictor, history_ride, refine  # noqa: E402
+from biro_core.predict.hybrid import plan_drive  # noqa: E402
 from biro_core.predict.online import CHECKPOINTS  # noqa: E402
-from biro_core.predict.speed import SpeedModel  # noqa: E402
+from biro_core.predict.speed import FAMILIES, SpeedModel, held_value, segment_speeds, segments  # noqa: E402
 from biro_core.profile import load_profile  # noqa: E402
 from biro_core.ride import load_ride, prepare_ride  # noqa: E402
-from biro_core.routefile import route_from_ride  # noqa: E402
-from biro_core.telemetry import write_telemetry  # noqa: E402
+from biro_core.routefile import RouteFile, read_route, route_from_ride, write_route  # noqa: E402
+from biro_core.telemetry import Telemetry, write_telemetry  # noqa: E402
 
 GUESS = (0.25, 0.50, 0.75)
 ISSUE = {  # the issue's table: 33 other i3 trips, the 27 shared ones as history
@@ -134,7 +146,13 @@ def main() -> int:
     ap.add_argument("--families", default="knn,gbt,linear")
     ap.add_argument("--plots", default=None, help="folder for the reliability and range-error figures")
     ap.add_argument("--only-soc", action="store_true", help="only the SoC-energy and Twizy sections (fast)")
+    ap.add_argument("--twizy-speed", action="store_true", help="only the speed model on the Twizy trips (~1 min)")
+    ap.add_argument("--i3-speed", action="store_true",
+                    help="only the i3 speed-model families with the paper's metrics (no energy, ~3 min)")
     args = ap.parse_args()
+    if args.twizy_speed:
+        twizy_speed(data_dir().parent / "renault_twizy", args.families.split(","))
+        return 0
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
@@ -144,6 +162,18 @@ def main() -> int:
     if args.only_soc:
         soc_cost(trips, model.profile.energy_j)
         twizy(data_dir())
+        return 0
+    if args.i3_speed:
+        print("\n## i3 speed-model families, held out by trip (no speed limits in these logs)\n")
+        print(SPEED_HEAD)
+        for fam in args.families.split(","):
+            v, a = [], []
+            for i, test in enumerate(trips):
+                vi, ai = segment_metrics(fam, test, [o for j, o in enumerate(trips) if j != i])
+                v.append(vi)
+                a.append(ai)
+            print(speed_row(fam, np.concatenate(v), np.concatenate(a)))
+        print(PAPER_NOTE)
         return 0
     families = args.families.split(",")
     main_family = families[0]
@@ -208,17 +238,13 @@ def main() -> int:
     for k, v in inside.items():
         print(f"| {k} | {np.mean(v) * 100:.0f} % ({sum(v)}/{len(v)}) |")
     print("\n## Speed-model families (paper Tables 3-4), held out by trip\n")
-    print("| family | segment speed LC | segment speed RE | trip energy before the ride: median / p90 |% |")
-    print("|---|---|---|---|")
+    print(SPEED_HEAD[:-1] + " trip energy before the ride: median / p90 % |")
+    print("|---|---|---|---|---|")
     for fam in families:
-        v = np.concatenate(fam_seg[fam][0])
-        a = np.concatenate(fam_seg[fam][1])
-        ok = np.isfinite(a) & (a > 0.5)
-        lc = float(np.corrcoef(v[ok], a[ok])[0, 1])
-        re = float(np.mean(np.abs(v[ok] - a[ok]) / a[ok]))
         med, p90 = stats(fam_err[fam])
-        print(f"| {fam} | {lc:.3f} | {re:.3f} | {med:.1f} / {p90:.1f} |")
-    print("(paper Table 3, speed, 80/20 split of one route: KNN LC 0.935 RE 0.134, XGBoost 0.948 / 0.148)")
+        row = speed_row(fam, np.concatenate(fam_seg[fam][0]), np.concatenate(fam_seg[fam][1]))
+        print(row.split("\n")[-1] + f" {med:.1f} / {p90:.1f} |")
+    print(PAPER_NOTE)
     print("\n## Remaining range error against the share driven (predicted vs at the ride's measured consumption)\n")
     print("| share driven | median |error| % | p90 % |")
     print("|---|---|---|")
@@ -231,6 +257,7 @@ def main() -> int:
     before_features(trips)
     soc_cost(trips, model.profile.energy_j)
     twizy(data_dir())
+    twizy_speed(data_dir().parent / "renault_twizy", families)
     if args.plots:
         plots(Path(args.plots), inside, range_err)
     print(f"\ntotal {time.time() - t0:.0f} s")
@@ -365,6 +392,160 @@ def twizy(base: Path) -> None:
     print("|---|---|---|")
     for key, val in errs.items():
         print(f"| {key} | {stats(val)[0]:.1f} | {stats(val)[1]:.1f} |")
+
+
+SPEED_HEAD = "| family | segment speed LC | RE (paper: SSE/SST) | MARE (mean \\|error\\|/speed) |\n|---|---|---|---|"
+PAPER_NOTE = ("(paper Table 3, speed, SPSS Auto Numeric on one route's records split 80/20 at random: KNN LC 0.935 "
+              "RE 0.134, XGBoost Tree 0.948 / 0.148, CHAID 0.906 / 0.179; its linear regression 0.354 / 0.871)")
+PAPER_TABLE3 = {"knn": (0.935, 0.134), "gbt": (0.948, 0.148), "linear": (0.354, 0.871)}  # 80/20; XGBoost = gbt
+TWIZY_TOP_MPS = 80.0 / 3.6  # the Twizy 80's top speed (its CAN speed reaches 81.6 km/h in these logs)
+
+
+def paper_metrics(v: np.ndarray, a: np.ndarray) -> tuple[float, float, float]:
+    """(LC, RE, MARE) of predicted segment speeds v against driven a: the paper's LC (Pearson) and RE (SPSS
+    Modeler's relative error, Σ(a − v)² / Σ(a − ā)²), and the mean |v − a| / a the i3 study printed as "RE".
+    Segments slower than 0.5 m/s (a standing start inside one segment) are left out, as in the i3 study."""
+    ok = np.isfinite(a) & np.isfinite(v) & (a > 0.5)
+    v, a = v[ok], a[ok]
+    lc = float(np.corrcoef(v, a)[0, 1])
+    re = float(np.sum((a - v) ** 2) / np.sum((a - a.mean()) ** 2))
+    return lc, re, float(np.mean(np.abs(v - a) / a))
+
+
+def speed_row(fam: str, v: np.ndarray, a: np.ndarray) -> str:
+    lc, re, mare = paper_metrics(v, a)
+    return f"| {fam} | {lc:.3f} | {re:.3f} | {mare:.3f} |"
+
+
+def twizy_telemetry(path: Path) -> Telemetry:
+    """One Twizy trip as a ride (no V·I: only what a route needs). 1 Hz by the row (the README; the Date column
+    has glitches such as 03/00/2000); CAN speed; GNSS altitude without its glitches (-111, -1, 0 m: the roads
+    here lie at 5-160 m); the logged speed limit (km/h) as an extra column; start time from the first clean
+    timestamp (the logged local clock)."""
+    import csv
+    import gzip
+    from datetime import datetime
+
+    with gzip.open(path, "rt", encoding="utf-8", errors="replace") as fh:
+        rows = list(csv.DictReader(fh))
+
+    def col(name: str) -> np.ndarray:
+        return np.array([float(r[name]) if r[name] not in ("", None) else np.nan for r in rows])
+
+    alt = col("ALT")
+    alt[alt <= 0.0] = np.nan
+    lat, lon = col("LAT"), col("LON")
+    bad = (np.abs(lat) < 1.0) | (np.abs(lon) < 1.0)
+    lat[bad] = lon[bad] = np.nan
+    meta = {"vehicle": "renault_twizy", "crew_mass_kg": "80"}
+    for r in rows[:60]:
+        try:
+            start = datetime.strptime(f"{r['Date']} {r['Time']}", "%m/%d/%Y %H:%M:%S")
+        except ValueError:
+            continue
+        if start.year >= 2020:
+            meta["start_utc"] = start.strftime("%Y-%m-%dT%H:%M:%SZ")
+            break
+    cols = {"t_s": np.arange(len(rows), dtype=float), "speed_mps": col("Speed") / 3.6, "gnss_alt_m": alt,
+            "lat_deg": lat, "lon_deg": lon, "ambient_temp_c": col("Temperature"), "soc_pct": col("Soc"),
+            "speed_limit_mps": col("SpeedLimit") / 3.6}
+    return Telemetry(columns=cols, meta=meta, source=path.name.removesuffix(".csv.gz"),
+                     extra_columns=["speed_limit_mps"])
+
+
+class TwizyTrip:
+    """One Twizy trip: its route file with and without speed limits (written and read back with the project's
+    route reader), the segments' features and the driven segment speeds (the target, as `history_ride` forms
+    it), the driven duration. `route_from_ride` does not carry a speed limit, so the study adds the column:
+    the ride's logged limit held along the distance, every 10 m, as a route file can carry it."""
+
+    def __init__(self, path: Path, folder: Path) -> None:
+        tel = twizy_telemetry(path)
+        self.name = tel.source
+        t = tel.column("t_s")
+        dist = cumulative_trapezoid(np.nan_to_num(tel.column("speed_mps")), t)
+        base = route_from_ride(tel)
+        self.routes: dict[bool, RouteFile] = {}
+        for limits in (True, False):
+            cols = dict(base.columns)
+            if limits:
+                cols["speed_limit_mps"] = held_value(base.distance_m, dist, tel.column("speed_limit_mps"))
+            file = folder / f"{self.name}{'' if limits else '-nolimit'}.csv"
+            write_route(file, RouteFile(columns=cols, meta=base.meta, source=base.source))
+            self.routes[limits] = read_route(file)
+        self.seg = {k: segments(r) for k, r in self.routes.items()}
+        self.speed = segment_speeds(self.seg[True].edges, t, dist)
+        self.duration_s = float(t[-1] - t[0])
+        self.km = float(dist[-1]) / 1000.0
+
+
+def twizy_trips(folder: Path) -> list[TwizyTrip]:
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="biro-twizy-") as tmp:
+        return [TwizyTrip(f, Path(tmp)) for f in sorted(folder.glob("*.csv.gz"))]
+
+
+def twizy_held_out(trips: list[TwizyTrip], family: str, limits: bool, held: list[int] | None = None) -> dict:
+    """Leave-one-trip-out over `held` (all by default): per held-out trip, the segment speeds the model trained on
+    the other trips predicts from the route, and the planned drive's time (`plan_drive`, as `biro predict`)."""
+    out: dict[str, list] = {"v": [], "a": [], "t_plan": [], "t_drive": []}
+    for i in range(len(trips)) if held is None else held:
+        test = trips[i]
+        others = [o for j, o in enumerate(trips) if j != i]
+        model = SpeedModel(family).fit(np.vstack([o.seg[limits].features for o in others]),
+                                       np.concatenate([o.speed for o in others]))
+        v = model.predict(test.seg[limits].features)
+        drive = plan_drive(test.routes[limits], v, top_speed_mps=TWIZY_TOP_MPS, seg=test.seg[limits])
+        out["v"].append(v)
+        out["a"].append(test.speed)
+        out["t_plan"].append(float(drive.t_s[-1]))
+        out["t_drive"].append(test.duration_s)
+    return out
+
+
+def twizy_speed(folder: Path, families: list[str] | None = None) -> None:
+    """The speed model on the Twizy trips, leave-one-trip-out, with and without the speed-limit column (see the
+    module docstring, item 5), and the paper's own protocol beside it (segments split 80/20 at random over all
+    trips, so a test segment's neighbours are in the training set)."""
+    if not folder.is_dir():
+        print(f"\n(no Twizy trips in {folder}: speed-model section skipped)")
+        return
+    t0 = time.time()
+    families = families or list(FAMILIES)
+    trips = twizy_trips(folder)
+    n_seg = sum(t.speed.size for t in trips)
+    print(f"\n## Renault Twizy, {len(trips)} trips ({sum(t.km for t in trips):.0f} km, {n_seg} segments of 100 m): "
+          "the speed model held out by trip\n")
+    print("Route file: distance, GNSS altitude (slope), lat/lon, start time, and with limits the logged speed limit; "
+          "not the traffic column (contract §8 has none), not the measured speed.\n")
+    print("| family | speed limits in the route | segment speed LC | RE (paper) | MARE | trip time: median / p90 "
+          "\\|error\\| %, mean signed % | paper Table 3 (80/20): LC / RE |")
+    print("|---|---|---|---|---|---|---|")
+    for fam in families:
+        for limits in (True, False):
+            r = twizy_held_out(trips, fam, limits)
+            lc, re, mare = paper_metrics(np.concatenate(r["v"]), np.concatenate(r["a"]))
+            te = (np.array(r["t_plan"]) - np.array(r["t_drive"])) / np.array(r["t_drive"]) * 100.0
+            med, p90 = stats(list(te))
+            ref = PAPER_TABLE3.get(fam)
+            print(f"| {fam} | {'yes' if limits else 'no'} | {lc:.3f} | {re:.3f} | {mare:.3f} | {med:.1f} / {p90:.1f}, "
+                  f"{np.mean(te):+.1f} | {'' if ref is None or not limits else f'{ref[0]} / {ref[1]}'} |")
+    # the paper's protocol: a random 80/20 split of the segments, the model predicting whole trips in route order
+    # (its smoothing runs along the route), scored on the test segments only
+    rng = np.random.default_rng(0)
+    test_mask = [rng.random(t.speed.size) < 0.2 for t in trips]
+    print("\nThe paper's protocol instead (segments of all trips split 80/20 at random, with limits):\n")
+    print(SPEED_HEAD)
+    for fam in families:
+        x = np.vstack([t.seg[True].features[~m] for t, m in zip(trips, test_mask, strict=True)])
+        y = np.concatenate([t.speed[~m] for t, m in zip(trips, test_mask, strict=True)])
+        model = SpeedModel(fam).fit(x, y)
+        v = np.concatenate([model.predict(t.seg[True].features)[m] for t, m in zip(trips, test_mask, strict=True)])
+        a = np.concatenate([t.speed[m] for t, m in zip(trips, test_mask, strict=True)])
+        print(speed_row(fam, v, a))
+    print(PAPER_NOTE)
+    print(f"({time.time() - t0:.0f} s)")
 
 
 def plots(folder: Path, inside: dict[str, list[bool]], range_err: list[tuple[float, float]]) -> None:
