@@ -8,6 +8,7 @@ killed with SIGKILL mid-replay (a replay of its own) is restarted and resumes it
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -91,10 +92,9 @@ def reference_energy_j(csv: Path) -> float:
     return rp.run(t, v, np.gradient(v, t), np.zeros_like(t), soc0=c["soc_pct"][0] / 100.0).energy_j
 
 
-# The kill test replays at 4x: at 8x, on a loaded machine (load 14), the dynamics node's published estimates
-# fell 25 s of ride behind the counters it saved, and the continuity check compared the two. Its replay is
-# most of its time, so it replays the ride's first KILL_RIDE_S only: the kill comes ~35 s into the ride, the
-# restart ~10 s later, and the rest is enough ride after it for the total.
+# The kill test replays at 4x (8x on the whole ride took as long at load 15: the start-up and the restart do
+# not shrink with the rate). Its replay is most of its time, so it replays the ride's first KILL_RIDE_S only:
+# the kill comes ~35 s into the ride, the restart ~10 s later, and the rest is enough ride after it for the total.
 KILL_RATE = 4.0
 KILL_RIDE_S = 120.0
 
@@ -178,6 +178,7 @@ def test_kill_9_of_dynamics_is_restarted_and_resumes(ride_log, tmp_path):
         dyn = [p for p, cmd in _children(proc.pid).items() if "biro_dynamics.node" in cmd]
         assert dyn, _children(proc.pid)
         os.kill(dyn[0], signal.SIGKILL)
+        saved = json.loads(state.read_text())  # what the restarted node will restore (written by os.replace)
         out, _ = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -188,24 +189,34 @@ def test_kill_9_of_dynamics_is_restarted_and_resumes(ride_log, tmp_path):
     bags = sorted(p.parent for p in (tmp_path / "bags").glob("**/metadata.yaml"))
     series = energy_series(bags[0])  # the bag is readable after the kill
     stamps = np.array([t for t, _m, _e in series])
-    gap = int(np.argmax(np.diff(stamps)))  # the node was down between these two estimates
+    gap = int(np.argmax(np.diff(stamps)))  # the node was down between these two estimates (as the bag saw it)
     t_down, t_up = stamps[gap], stamps[gap + 1]
     assert t_up - t_down > 1.0, "no gap in the estimates: the kill did not happen"
-    # the counters survived the kill: after the restart they continue from where they were ...
-    # (saved every 0.2 s: at most the last fraction of a second before the kill is lost, < 3 kJ at 4 kW)
-    assert series[gap][1] > 10_000.0
-    assert series[gap + 1][1] == pytest.approx(series[gap][1], abs=3_000.0)
-    # ... and the ride's total is the offline total less what was driven while the node was down
     exported = tmp_path / "export.csv"
     assert biro("export", bags[0], "--csv", exported).returncode == 0
     tel = load_ride(exported)
     model = Model()
     ride = prepare_ride(tel, model.profile)
-    p_model = terminal_power(model, ride.inputs)
     start = datetime.fromisoformat(tel.meta["start_utc"]).timestamp()  # bus time of the export's t_s = 0
     t_bus = ride.inputs.t_s + start
-    up = (t_bus <= t_down) | (t_bus >= t_up)
-    expected = float(np.sum(ride.weights * p_model * up))
+    e_row = ride.weights * terminal_power(model, ride.inputs)  # the offline model's energy per row, J
+    t_saved, e_saved = float(saved["t_last"]), float(saved["modeled_energy_j"])
+    # the counters survived the kill: the node saved what it had published ...
+    # (saved every 0.2 s: at most the last fraction of a second before the kill is lost, < 3 kJ at 4 kW)
+    assert series[gap][1] > 10_000.0
+    assert e_saved == pytest.approx(series[gap][1], abs=3_000.0)
+    # ... and the restarted node went on from there. The first estimate the bag has after the restart is
+    # not the node's first (a restarted node is a new DDS participant: what it published before the
+    # recorder matched its new writer is not in the bag), so what it counted by then is the ride's energy
+    # from where its counting resumed, somewhere between the restored time and that estimate, up to it:
+    # a counter started from zero, or one counting a stretch twice, is outside
+    counted = series[gap + 1][1] - e_saved
+    between = (t_bus > t_saved) & (t_bus <= t_up)
+    suffixes = np.concatenate([np.cumsum(e_row[between][::-1]), [0.0]])  # energy from each row on to t_up
+    assert suffixes.min() - 3_000.0 <= counted <= suffixes.max() + 3_000.0, (counted, suffixes.min(),
+                                                                              suffixes.max(), t_saved, t_up)
+    # the ride's total is the offline total less what was driven while the node did not count
+    expected = float(np.sum(e_row[t_bus <= t_saved])) + counted + float(np.sum(e_row[t_bus > t_up]))
     assert series[-1][1] == pytest.approx(expected, rel=0.03)
 
 
