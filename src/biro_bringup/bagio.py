@@ -347,12 +347,19 @@ def repair_bag(bag: Path, flush_interval_s: float = 1.0) -> Repair | None:
     try:
         writer = CrashSafeWriter(tmp)
         writer.open()
-        conns = {}
+        conns, known = {}, None
         for c in reader.connections:
-            conns[c.id] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
-                                                serialization_format=c.ext.serialization_format,
-                                                offered_qos_profiles=c.ext.offered_qos_profiles)
-        for c, t_ns, raw in reader.messages():
+            fmt = dict(serialization_format=c.ext.serialization_format, offered_qos_profiles=c.ext.offered_qos_profiles)
+            if c.msgdef.data:
+                conns[c.id] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest, **fmt)
+                continue
+            # its schema record was in the torn chunk (a bag cut before its first chunk was whole): none of its
+            # messages survived, and copied as is its empty definition would not match its type hash, which
+            # makes every reader refuse the whole bag; ours is the recorder's own, else the topic is left out
+            known = known or typestore()
+            if c.msgtype in known.types:
+                conns[c.id] = writer.add_connection(c.topic, c.msgtype, typestore=known, **fmt)
+        for c, t_ns, raw in reader.messages([c for c in reader.connections if c.id in conns]):
             writer.write(conns[c.id], t_ns, raw)
             n += 1
             last = max(last, t_ns)

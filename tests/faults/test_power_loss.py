@@ -28,15 +28,20 @@ def biro(*args) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def cut_bag(tmp_path_factory) -> tuple[Path, int]:
-    """A bag whose writer was killed -9 mid-chunk after >= 1000 samples; (bag, samples flushed for sure)."""
+    """A bag whose writer was killed -9 mid-chunk after >= 1000 samples and >= 2 whole chunks; (bag, samples
+    flushed for sure). Two chunks at least: on a fast machine the first flush alone holds 1000 samples, and a bag
+    of one chunk has no 'last chunk' to tear apart from the first (which holds the schemas)."""
     out = tmp_path_factory.mktemp("power") / "rides"
     p = subprocess.Popen([sys.executable, "-c", WRITER.format(here=str(HERE), out=str(out))], stdout=subprocess.PIPE,
                          text=True)
     try:
-        written, deadline = 0, time.monotonic() + 60
-        while written < 1000 and time.monotonic() < deadline:
-            written = int(p.stdout.readline() or 0)
-        assert written >= 1000, "writer too slow"
+        written, flushes, deadline = 0, 0, time.monotonic() + 60
+        while (written < 1000 or flushes < 2) and time.monotonic() < deadline:
+            line = p.stdout.readline()
+            if not line:
+                break
+            written, flushes = int(line), flushes + 1
+        assert written >= 1000 and flushes >= 2, f"writer too slow: {written} samples in {flushes} flushes"
         time.sleep(0.1)  # into the next chunk: kill -9 while it is being filled
     finally:
         os.kill(p.pid, signal.SIGKILL)
@@ -78,21 +83,26 @@ def test_at_most_the_last_chunk_is_lost(cut_bag) -> None:
     assert "at most the last chunk (<= 0.25 s of messages)" in str(r)  # the bag's own flush period
 
 
-def _last_chunk(mcap: Path) -> tuple[int, int]:
-    """(offset, message_start_time ns) of the last Chunk record (opcode 0x06) of an MCAP file."""
+def _chunks(mcap: Path) -> list[tuple[int, int]]:
+    """[(offset, message_start_time ns)] of the Chunk records (opcode 0x06) of an MCAP file, in file order."""
     import struct
 
     data = mcap.read_bytes()
-    pos, last = 8, -1
+    pos, found = 8, []
     while pos + 9 <= len(data):
         op, size = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
         if op == 0x06:
-            last = pos
+            found.append((pos, struct.unpack_from("<Q", data, pos + 9)[0]))
         if op == 0x02:
             break
         pos += 9 + size
-    assert last > 0
-    return last, struct.unpack_from("<Q", data, last + 9)[0]
+    assert found
+    return found
+
+
+def _last_chunk(mcap: Path) -> tuple[int, int]:
+    """(offset, message_start_time ns) of the last Chunk record of an MCAP file."""
+    return _chunks(mcap)[-1]
 
 
 def test_a_torn_last_write_is_cut_and_reported(cut_bag, tmp_path) -> None:
@@ -117,6 +127,28 @@ def test_a_torn_last_write_is_cut_and_reported(cut_bag, tmp_path) -> None:
     assert is_closed(torn)
     assert stat.S_IMODE(torn.stat().st_mode) == 0o700
     assert all(stat.S_IMODE(f.stat().st_mode) == 0o600 for f in torn.iterdir())
+
+
+def test_a_bag_torn_in_its_first_chunk_is_repaired_empty_and_readable(cut_bag, tmp_path) -> None:
+    """Power lost while the first chunk was written: its schema records went with it. The repaired bag keeps the
+    topics with the recorder's own definitions and no messages, so readers open it and say there is nothing,
+    instead of refusing it for a type-hash mismatch (seen in the fault table after a recorder killed twice)."""
+    import shutil
+
+    from rosbags.highlevel import AnyReader
+
+    bag, _written = cut_bag
+    torn = tmp_path / "rides" / bag.name
+    shutil.copytree(bag, torn)
+    [mcap] = torn.glob("*.mcap")
+    with mcap.open("r+b") as f:
+        f.truncate(_chunks(mcap)[0][0] + 100)
+    res = biro("export", torn, "--csv", tmp_path / "torn.csv")
+    assert res.returncode == 2 and "no /biro/motor or /biro/battery messages" in res.stderr, res.stderr
+    [r] = repair_bags(torn.parent)
+    assert r.messages == 0 and is_closed(torn)
+    with AnyReader([torn]) as reader:
+        assert sorted((c.topic, c.msgcount) for c in reader.connections) == [("/biro/battery", 0), ("/biro/motor", 0)]
 
 
 @pytest.mark.ros
