@@ -32,8 +32,9 @@ def load_study():
 
 
 def test_speed_limits_in_the_route_improve_the_held_out_segment_speeds(real_data) -> None:
+    folder = real_data("renault_twizy")  # skips first, naming BIRO_REAL_DATA, without the data
     study = load_study()
-    trips = study.twizy_trips(real_data("renault_twizy"))
+    trips = study.twizy_trips(folder)
     assert len(trips) == 17
     held = [i for i, t in enumerate(trips) if t.name in HELD_OUT]
     assert len(held) == len(HELD_OUT)
