@@ -56,7 +56,7 @@ from biro_core.numerics import cumulative_trapezoid  # noqa: E402
 from biro_core.predict import Predictor, history_ride, refine  # noqa: E402
 from biro_core.predict.hybrid import plan_drive  # noqa: E402
 from biro_core.predict.online import CHECKPOINTS  # noqa: E402
-from biro_core.predict.speed import FAMILIES, SpeedModel, held_value, segment_speeds, segments  # noqa: E402
+from biro_core.predict.speed import FAMILIES, SpeedModel, segment_speeds, segments  # noqa: E402
 from biro_core.profile import load_profile  # noqa: E402
 from biro_core.ride import load_ride, prepare_ride  # noqa: E402
 from biro_core.routefile import RouteFile, read_route, route_from_ride, write_route  # noqa: E402
@@ -467,9 +467,9 @@ class TwizyTrip:
         base = route_from_ride(tel)
         self.routes: dict[bool, RouteFile] = {}
         for limits in (True, False):
-            cols = dict(base.columns)
-            if limits:
-                cols["speed_limit_mps"] = held_value(base.distance_m, dist, tel.column("speed_limit_mps"))
+            cols = dict(base.columns)  # route_from_ride carries the logged limit (held along the distance)
+            if not limits:
+                cols.pop("speed_limit_mps", None)
             file = folder / f"{self.name}{'' if limits else '-nolimit'}.csv"
             write_route(file, RouteFile(columns=cols, meta=base.meta, source=base.source))
             self.routes[limits] = read_route(file)

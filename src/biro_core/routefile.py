@@ -221,6 +221,16 @@ def write_route(path: str | Path, route: RouteFile) -> None:
     Path(path).write_text("\n".join(out) + "\n", encoding="utf-8")
 
 
+def held_value(d: np.ndarray, d_rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The value of the last row at or before each d (a speed limit holds until the next sign); NaN rows skipped."""
+    ok = np.isfinite(values)
+    if not ok.any():
+        return np.full(d.shape, np.nan)
+    dr, vr = d_rows[ok], values[ok]
+    idx = np.clip(np.searchsorted(dr, d, side="right") - 1, 0, dr.size - 1)
+    return vr[idx]
+
+
 def route_from_ride(tel: Telemetry, step_m: float = 10.0, stops: bool = False) -> RouteFile:
     """The route of a recorded ride, as a planner would give it: distance every `step_m` along the
     driven speed, elevation (`elevation_m`, else GNSS altitude), lat/lon when logged; ambient
@@ -228,7 +238,7 @@ def route_from_ride(tel: Telemetry, step_m: float = 10.0, stops: bool = False) -
 
     With `stops`, `stop` is 1 where the car stood at least STOP_MIN_S: that is what the ride did, not
     what a planner knows (a planner knows stop lines, not which lights are red), so the study leaves
-    it out by default."""
+    it out by default. A logged `speed_limit_mps` column is carried, so history rides can teach the limits."""
     from biro_core.numerics import cumulative_trapezoid
 
     t = np.asarray(tel.column("t_s"), dtype=float)
@@ -248,6 +258,8 @@ def route_from_ride(tel: Telemetry, step_m: float = 10.0, stops: bool = False) -
         ok = np.isfinite(y)
         if ok.sum() >= 2:
             cols[name] = np.interp(grid, d_u[ok], y[ok])
+    if tel.has("speed_limit_mps"):  # a logged limit holds until the next sign: held, not interpolated
+        cols["speed_limit_mps"] = held_value(grid, dist, np.asarray(tel.columns["speed_limit_mps"], dtype=float))
     if stops:
         flag = np.zeros(grid.size)
         standing = v < 0.3

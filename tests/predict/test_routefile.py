@@ -92,3 +92,31 @@ def test_route_of_a_recorded_ride_has_its_length_and_start_conditions() -> None:
     # the virtual driver stops every 700 m: 4 stop lines inside 3 km
     assert int(np.sum(r.columns["stop"])) == 4
     assert np.ptp(r.elevation()) == pytest.approx(24.0, abs=1.0)
+
+
+def test_a_ride_s_logged_speed_limit_is_carried_held_along_the_distance() -> None:
+    """route_from_ride keeps `speed_limit_mps` so history rides can teach the limits: a limit holds until the
+    next sign (held, not interpolated). A route without the column has no limit (has_limit 0), and without
+    history it is planned at the town fallback speed, not at a share of a 0 m/s limit."""
+    import numpy as np
+
+    from biro_core.predict.speed import FALLBACK_SPEED_MPS, fallback_speeds, segments
+    from biro_core.routefile import RouteFile, route_from_ride
+    from biro_core.telemetry import telemetry_from_columns
+
+    t = np.arange(0.0, 200.0, 1.0)
+    v = np.full(t.size, 10.0)  # 10 m/s: 1990 m
+    limit = np.where(t < 100.0, 30 / 3.6, 50 / 3.6)  # the sign at 1000 m of road
+    tel = telemetry_from_columns({"t_s": t, "speed_mps": v, "battery_voltage_v": np.full(t.size, 48.0),
+                                  "battery_current_a": np.full(t.size, 20.0), "speed_limit_mps": limit},
+                                 {"vehicle": "biro", "crew_mass_kg": "80"})
+    route = route_from_ride(tel)
+    d, lim = route.distance_m, route.column("speed_limit_mps")
+    assert np.all(lim[d < 995.0] == 30 / 3.6) and np.all(lim[d >= 1000.0] == 50 / 3.6)
+    assert set(np.round(lim * 3.6, 6)) == {30.0, 50.0}  # no value between: not interpolated
+
+    plain = RouteFile(columns={"distance_m": np.linspace(0.0, 2000.0, 21), "elevation_m": np.zeros(21)}, meta={},
+                      source="no limits")
+    seg = segments(plain)
+    assert np.all(seg.features[:, 1] == 0.0)
+    assert np.allclose(fallback_speeds(seg, top_speed_mps=12.5), min(FALLBACK_SPEED_MPS, 12.5))

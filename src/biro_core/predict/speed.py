@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from biro_core.route import _smoothed_slope
-from biro_core.routefile import RouteFile
+from biro_core.routefile import RouteFile, held_value
 
 SEGMENT_M = 100.0
 SLOPE_WINDOW_M = 60.0
@@ -44,16 +44,6 @@ class Segments:
     @property
     def lengths(self) -> np.ndarray:
         return np.diff(self.edges)
-
-
-def held_value(d: np.ndarray, d_rows: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """The value of the last row at or before each d (a speed limit holds until the next sign); NaN rows skipped."""
-    ok = np.isfinite(values)
-    if not ok.any():
-        return np.full(d.shape, np.nan)
-    dr, vr = d_rows[ok], values[ok]
-    idx = np.clip(np.searchsorted(dr, d, side="right") - 1, 0, dr.size - 1)
-    return vr[idx]
 
 
 def route_slope(route: RouteFile, d: np.ndarray) -> np.ndarray:
@@ -84,7 +74,8 @@ def segments(route: RouteFile) -> Segments:
     edges = np.linspace(0.0, length, n + 1)
     centers = 0.5 * (edges[1:] + edges[:-1])
     limit_col = route.column("speed_limit_mps")
-    limit = np.zeros(n) if limit_col is None else held_value(centers, route.distance_m, limit_col)
+    # no column: no limit known (has_limit 0), not a limit of 0 m/s, which the fallback would plan as a crawl
+    limit = np.full(n, np.nan) if limit_col is None else held_value(centers, route.distance_m, limit_col)
     has = np.isfinite(limit).astype(float)
     limit = np.nan_to_num(limit)
     fine = np.linspace(0.0, length, max(2, int(length / 5.0) + 1))
