@@ -288,6 +288,11 @@ def ece15_graph(tmp_path_factory: pytest.TempPathFactory) -> GraphRun:
 # and so are their descendants (a shared graph's nodes, restarted ones too).
 
 LEAK_GRACE_S = 5.0  # a process told to stop just before the test ended may take this long to go
+# multiprocessing's own processes are not a test's leak: its resource tracker is one per process that first
+# needs it, meant to live as long as pytest, and a worker pool's processes (Dask's local cluster of a module
+# fixture: its nannies run inside pytest, so a worker they restart during a test is a child of pytest started
+# in that test) are their pool's to stop. Neither joins a ROS domain.
+MULTIPROCESSING_MARKERS = ("multiprocessing.resource_tracker", "multiprocessing.spawn import spawn_main")
 
 
 def _children(pid: int) -> list[int]:
@@ -364,7 +369,8 @@ def _leaked(before: set[int]) -> dict[int, int]:
             if pid not in exempt and ppid in exempt:
                 exempt.add(pid)
                 changed = True
-    return {pid: v for pid, v in live.items() if pid not in before and pid not in exempt}
+    return {pid: v for pid, v in live.items() if pid not in before and pid not in exempt
+            and not any(marker in _cmdline(pid) for marker in MULTIPROCESSING_MARKERS)}
 
 
 @pytest.hookimpl(wrapper=True, trylast=True)
