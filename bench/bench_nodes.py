@@ -247,6 +247,18 @@ def _rss_mb() -> float:
     return 0.0
 
 
+def _print_growth(since, top: int) -> None:
+    """tracemalloc's traced total and the `top` allocation sites grown since the snapshot `since`."""
+    import tracemalloc
+
+    cur, peak = tracemalloc.get_traced_memory()
+    print(f"  tracemalloc: traced {cur / 1e6:.2f} MB (peak {peak / 1e6:.2f}); growth since the warm-up:")
+    for st in tracemalloc.take_snapshot().compare_to(since, "traceback")[:top]:
+        print(f"  {st.size_diff / 1e3:+9.1f} kB {st.count_diff:+7d} blocks")
+        for ln in st.traceback.format()[-top:]:
+            print("      " + ln)
+
+
 def inprocess(name: str, log: Path, rate: float, ride_s: float, work: Path, trace: bool) -> None:
     """Run node `name` in this process beside a launched replay of `log` (which has its own copy of the node,
     no --record: an in-process recorder is the recording); print its CPU, its garbage collections (count and
@@ -314,12 +326,7 @@ def inprocess(name: str, log: Path, rate: float, ride_s: float, work: Path, trac
                   f"{1e6 * t / max(n, 1):.0f} us each")
         print(f"  gc objects tracked now: {len(gc.get_objects())}")
         if trace:
-            cur, peak = tracemalloc.get_traced_memory()
-            print(f"  tracemalloc: traced {cur / 1e6:.2f} MB (peak {peak / 1e6:.2f}); growth since the warm-up:")
-            for st in tracemalloc.take_snapshot().compare_to(warm[3], "traceback")[:8]:
-                print(f"  {st.size_diff / 1e3:+9.1f} kB {st.count_diff:+7d} blocks")
-                for ln in st.traceback.format()[-8:]:
-                    print("      " + ln)
+            _print_growth(warm[3], top=8)
     finally:
         if proc.poll() is None:
             proc.terminate()
@@ -393,12 +400,7 @@ def feed_dynamics(ride_s: float, trace: bool, seed: int = 5) -> None:
               f"samples (array {node.est._tb.size}), fit coefficients cached {len(node.est._coeff_cache)}, pairing "
               f"{ {k: len(h) for k, h in node.pairing.history.items()} }, pending {len(node.pairing.pending)}")
         if trace:
-            cur, peak = tracemalloc.get_traced_memory()
-            print(f"  tracemalloc: traced {cur / 1e6:.2f} MB (peak {peak / 1e6:.2f}); growth since the warm-up:")
-            for st in tracemalloc.take_snapshot().compare_to(warm[1], "traceback")[:6]:
-                print(f"  {st.size_diff / 1e3:+9.1f} kB {st.count_diff:+7d} blocks")
-                for ln in st.traceback.format()[-6:]:
-                    print("      " + ln)
+            _print_growth(warm[1], top=6)
     finally:
         node.destroy_node()
         rclpy.shutdown()

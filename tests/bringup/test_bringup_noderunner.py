@@ -98,6 +98,16 @@ def _standby(tmp_path: Path, preload: list[str], **env: str) -> tuple[subprocess
     return p, marker, listing
 
 
+def _stop_cleanly(p: subprocess.Popen) -> None:
+    """SIGINT the node built from a standby and check it stopped cleanly: exit 0, no traceback."""
+    os.kill(p.pid, signal.SIGINT)
+    p.stdin.close()
+    p.wait(timeout=10)
+    err = p.stderr.read()
+    assert p.returncode == 0, err
+    assert "Traceback" not in err, err
+
+
 def _loaded(pid: int, module_file: str) -> bool:
     return module_file in Path(f"/proc/{pid}/maps").read_text()
 
@@ -124,15 +134,10 @@ def test_a_warm_standby_preloads_waits_and_becomes_the_node_on_go(tmp_path: Path
             time.sleep(0.05)
         names = listing.read_text().split()
         assert "_decimal" in names and "rclpy" in names
-        os.kill(p.pid, signal.SIGINT)
-        p.stdin.close()
-        p.wait(timeout=10)
+        _stop_cleanly(p)
     finally:
         if p.poll() is None:
             p.kill()
-    err = p.stderr.read()
-    assert p.returncode == 0, err
-    assert "Traceback" not in err, err
 
 
 @pytest.mark.timeout(90)
@@ -167,15 +172,10 @@ def test_a_standby_told_to_go_while_preloading_becomes_the_node_without_the_rest
         assert names[-1] not in imported_when_built, f"it preloaded the whole list first: {imported_when_built}"
         time.sleep(1.5)
         assert sorted(x.name for x in done.iterdir()) == imported_when_built, "it went on preloading as the node"
-        os.kill(p.pid, signal.SIGINT)
-        p.stdin.close()
-        p.wait(timeout=10)
+        _stop_cleanly(p)
     finally:
         if p.poll() is None:
             p.kill()
-    err = p.stderr.read()
-    assert p.returncode == 0, err
-    assert "Traceback" not in err, err
 
 
 @pytest.mark.timeout(60)

@@ -9,26 +9,19 @@ taken up to it counted that stretch a second time (the node had counted it alrea
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from benchload import load_bench
 
-BENCH = Path(__file__).resolve().parents[2] / "bench" / "fault_table.py"
 RATE = 3.0  # replay rate: wall s = ride s / RATE
 T0 = 1767225600.0  # bus time of the ride's start
 
 
 @pytest.fixture(scope="module")
 def ft():
-    spec = importlib.util.spec_from_file_location("fault_table", BENCH)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["fault_table"] = mod  # (dataclasses look their module up)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("fault_table")
 
 
 def _battery() -> tuple[np.ndarray, np.ndarray]:

@@ -14,26 +14,19 @@ late); the bags' energy + the recorder's gap = the log's.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import random
 import re
-import sys
 from pathlib import Path
 
 import pytest
+from benchload import load_bench
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-BENCH = Path(__file__).resolve().parents[2] / "bench" / "fault_table.py"
-
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("fault_table", BENCH)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["fault_table"] = mod  # (dataclasses look their module up)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("fault_table")
 
 
 @pytest.mark.timeout(300)

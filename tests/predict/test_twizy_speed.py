@@ -10,25 +10,19 @@ BIRO_REAL_DATA, without the shared data. A slice of bench/study_predict.py --twi
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from benchload import load_bench
 
 from biro_core.predict.speed import FEATURES, SpeedModel
 
 pytestmark = pytest.mark.realdata
-STUDY = Path(__file__).resolve().parents[2] / "bench" / "study_predict.py"
 # four trips, three drivers' routes, two with 20 km/h zones (T1_07_01, T2_03_30)
 HELD_OUT = ("T1_07_01_2021", "T2_03_30_2021", "T3_05_25_2021_04", "T3_06_07_2021")
 
 
 def load_study():
-    spec = importlib.util.spec_from_file_location("study_predict", STUDY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("study_predict")
 
 
 def test_speed_limits_in_the_route_improve_the_held_out_segment_speeds(real_data) -> None:
