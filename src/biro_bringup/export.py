@@ -99,6 +99,10 @@ def read_bag_series(bag: str | Path) -> tuple[dict[str, dict[str, np.ndarray]], 
             except Exception as exc:
                 raise BiroInputError(f"{printable(bag, 200)}: cut short and cannot be repaired "
                                      f"({type(exc).__name__}: {printable(exc, 160)})") from exc
+            if repair is not None and repair.messages == 0:  # torn inside its first chunk: a bag, but empty
+                said = printable(str(repair).replace(copy.name, bag.name, 1), 240)
+                raise BiroInputError(f"{printable(bag, 200)}: cannot read the bag: cut short before any message "
+                                     f"was on disk whole ({said})")
             series, facts = _read_series(copy)
         facts["bag"] = bag
         facts["repair"] = str(repair).replace(copy.name, bag.name, 1) if repair else ""

@@ -131,7 +131,7 @@ def test_a_torn_last_write_is_cut_and_reported(cut_bag, tmp_path) -> None:
 
 def test_a_bag_torn_in_its_first_chunk_is_repaired_empty_and_readable(cut_bag, tmp_path) -> None:
     """Power lost while the first chunk was written: its schema records went with it. The repaired bag keeps the
-    topics with the recorder's own definitions and no messages, so readers open it and say there is nothing,
+    topics with the recorder's own definitions and no messages, so readers open it and say nothing survived,
     instead of refusing it for a type-hash mismatch (seen in the fault table after a recorder killed twice)."""
     import shutil
 
@@ -144,7 +144,8 @@ def test_a_bag_torn_in_its_first_chunk_is_repaired_empty_and_readable(cut_bag, t
     with mcap.open("r+b") as f:
         f.truncate(_chunks(mcap)[0][0] + 100)
     res = biro("export", torn, "--csv", tmp_path / "torn.csv")
-    assert res.returncode == 2 and "no /biro/motor or /biro/battery messages" in res.stderr, res.stderr
+    assert res.returncode == 2 and "cut short before any message was on disk whole" in res.stderr, res.stderr
+    assert "0 messages kept" in res.stderr and res.stderr.count("\n") == 1, res.stderr  # one line
     [r] = repair_bags(torn.parent)
     assert r.messages == 0 and is_closed(torn)
     with AnyReader([torn]) as reader:
