@@ -207,7 +207,6 @@ class Predictor:
         self.sigma_aux_w = DEFAULT_SIGMA_AUX_W
         self.residual_var_w2 = 1000.0**2
         self.sigma_rest: np.ndarray | None = None
-        self.rest_weight: np.ndarray | None = None
         self.phase_sigma: np.ndarray | None = None  # spread of (used so far − planned so far) / whole, held out
         self.n_history = 0
         self.alpha = 1.0  # weight of the physics hybrid against the per-km baseline (fit)
@@ -289,24 +288,19 @@ class Predictor:
             # (the correlation of the rest's and the part driven's measured/planned ratios is 0.2-0.3 at 10-50 %
             # and −0.4 at 75 %), so counting what was used in full and the plan for the rest (weight 1) beat
             # blending it with the before-ride prediction by the share driven (see docs/predict.md).
-            err_a, err_b = [], []
+            err_rest, err_phase = [], []  # held out, per fraction, in units of the whole ride's prediction
             for r, e, e_base, (drive_at, load_at) in kept:
                 hybrid = e * math.exp(self.bias)
                 whole = self.stacked(hybrid, e_base)
                 planned = (self.drive_factor * drive_at + load_at) * math.exp(self.bias) * (whole / hybrid)
-                err_a.append(((r.measured_j - r.used_at) - (whole - planned)) / whole)
-                err_b.append(np.full(REST_FRACTIONS.size, (r.measured_j - whole) / whole))
-            ea, eb = np.array(err_a), np.array(err_b)
-            diff = ea - eb
-            w = np.ones(REST_FRACTIONS.size)
-            blended = eb + w * diff
-            rms = np.sqrt(np.sum(blended**2, axis=0) / (n - 1)) * widen
+                err_rest.append(((r.measured_j - r.used_at) - (whole - planned)) / whole)  # used + plan's rest
+                err_phase.append(err_rest[-1] - (r.measured_j - whole) / whole)  # (used − planned so far) / whole
+            rms = np.sqrt(np.sum(np.array(err_rest) ** 2, axis=0) / (n - 1)) * widen
             # a few rides make the spread at each fraction noisy: the envelope from the end (more left to drive
             # is never easier), never above the before-ride spread
             envelope = np.maximum.accumulate(rms[::-1])[::-1]
             self.sigma_rest = np.clip(envelope, MIN_SIGMA * (1.0 - REST_FRACTIONS), self.sigma)
-            self.rest_weight = w
-            self.phase_sigma = np.maximum(np.sqrt(np.sum(diff**2, axis=0) / (n - 1)), MIN_SIGMA)
+            self.phase_sigma = np.maximum(np.sqrt(np.sum(np.array(err_phase) ** 2, axis=0) / (n - 1)), MIN_SIGMA)
         self.sigma_speed = float(np.std(speed_err)) if len(speed_err) > 2 else DEFAULT_SIGMA_SPEED
         self.sigma_aux_w = float(np.std(aux_err)) if len(aux_err) > 2 else DEFAULT_SIGMA_AUX_W
         self.notes = [f"learned from {len(rides)} ride(s), {self.family} speed model; calibrated by {k}-fold by ride: "
@@ -335,18 +329,16 @@ class Predictor:
     def used_deviation(self, fraction: float, deviation_j: float, whole_j: float) -> tuple[float, float]:
         """How much of 'used so far − planned so far' (J) counts in the online estimate, and its variance (J²).
 
-        Within PHASE_C held-out spreads it counts with the held-out blend weight (it is mostly the plan's
-        phase: a stop just behind or ahead); beyond, in full (a heater, a jam: what the history never showed),
-        and the part beyond adds its own uncertainty."""
-        if self.rest_weight is None or self.phase_sigma is None:
+        It counts in full (e4b97a5: the energy used so far is used as measured). Within PHASE_C held-out spreads
+        it is mostly the plan's phase (a stop just behind or ahead) and adds no variance; the part beyond (a
+        heater, a jam: what the history never showed) adds its own uncertainty."""
+        if self.phase_sigma is None:
             return deviation_j, 0.0
         xs = np.append(REST_FRACTIONS, 1.0)
-        w = float(np.interp(fraction, xs, np.append(self.rest_weight, 1.0)))
         band = PHASE_C * float(np.interp(fraction, xs, np.append(self.phase_sigma, self.phase_sigma[-1])))
         band *= whole_j
-        inside = float(np.clip(deviation_j, -band, band))
-        beyond = deviation_j - inside
-        return w * inside + beyond, (0.5 * beyond) ** 2
+        beyond = deviation_j - float(np.clip(deviation_j, -band, band))
+        return deviation_j, (0.5 * beyond) ** 2
 
     def stacked(self, hybrid_j: float, base_j: float) -> float:
         """The before-the-ride estimate: the hybrid (bias applied) stacked with the per-km baseline."""
